@@ -1,0 +1,57 @@
+# One-command set-up and entry points. `make test` and `make demo` create or update .venv as
+# needed; a second run only re-checks timestamps (no network).
+SHELL := /bin/bash
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(abspath $(VENV))/bin/python
+PIP := $(PY) -m pip --disable-pip-version-check -q
+BUILD := build/crog_msgs
+MSG_SOURCES := $(wildcard crog_msgs_py/msg/*.msg crog_msgs_py/srv/*.srv) crog_msgs_py/CMakeLists.txt crog_msgs_py/package.xml
+# ROS traffic never leaves loopback; tests pick their own domain ids on top of this.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= 42
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export PYTHONUNBUFFERED := 1
+
+.PHONY: setup test demo bench lint clean
+
+setup: $(VENV)/.ament-stamp
+
+$(VENV)/.torch-stamp:
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install torch==2.13.0
+	touch $@
+
+$(VENV)/.deps-stamp: $(VENV)/.torch-stamp setup.py tools/requirements-ros-build.txt
+	$(PIP) install -r tools/requirements-ros-build.txt
+	$(PIP) install -e '.[test]'
+	touch $@
+
+$(VENV)/.msgs-stamp: $(VENV)/.deps-stamp $(MSG_SOURCES)
+	rm -rf $(BUILD) && mkdir -p $(BUILD)
+	cd $(BUILD) && CMAKE_PREFIX_PATH=$(AMENT_PREFIX_PATH) cmake $(abspath crog_msgs_py) \
+	  -DCMAKE_INSTALL_PREFIX=$(AMENT_PREFIX_PATH) -DPython3_EXECUTABLE=$(PY) \
+	  -DCROG_FIX_WHEEL_PY_INCLUDES=ON -DBUILD_TESTING=OFF > cmake.log \
+	  || { tail -40 cmake.log; exit 1; }
+	$(MAKE) -C $(BUILD) -j2 install > $(BUILD)/make.log || { tail -40 $(BUILD)/make.log; exit 1; }
+	cd /tmp && $(PY) -c "from crog_msgs.msg import Grasp, ReferringGrasp, TaskStatus"
+	touch $@
+
+$(VENV)/.ament-stamp: $(VENV)/.msgs-stamp setup.py tools/register_ament.py
+	$(PY) tools/register_ament.py
+	touch $@
+
+lint: setup
+	$(PY) -m ruff check crog_ros tests bench tools
+
+test: setup lint
+	$(PY) -m pytest tests -q
+
+demo: setup
+	$(VENV)/bin/table_cleaning --report docs/demo
+
+bench: setup
+	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) build

@@ -1,0 +1,62 @@
+"""ament_python package crog_ros: language-guided grasping for a dual-UR5e cell (CROG)."""
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = "crog_ros"
+
+
+def tree(src):
+    """(install dir, [files]) pairs for every file under src, kept in share/crog_ros/src."""
+    out = {}
+    for path in glob(os.path.join(src, "**", "*"), recursive=True):
+        if os.path.isfile(path):
+            out.setdefault(os.path.join("share", PACKAGE, os.path.dirname(path)), []).append(path)
+    return sorted(out.items())
+
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["crog_ros", "crog_ros.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
+        ("share/" + PACKAGE, ["package.xml"]),
+        *tree("launch"),
+        *tree("config"),
+        *tree("sim"),
+        *tree("models"),
+    ],
+    python_requires=">=3.10",
+    install_requires=[
+        "torch>=2.1",
+        "numpy",
+        "opencv-python-headless",
+        "scikit-image",
+        "pytorch-kinematics==0.10.0",
+        "ruckig==0.19.4",
+        "pybullet==3.2.7",
+        "tqdm",
+        "ftfy",
+        "regex",
+        "matplotlib",
+        "pyyaml",
+        "openai-clip==1.0.1",
+        "ros-jazzy-rclpy==7.1.6",
+        "ros-jazzy-common-interfaces==5.3.6",
+        "ros-jazzy-rmw-fastrtps-cpp==8.4.3",
+        "ros-jazzy-ament-index-python",
+    ],
+    extras_require={"test": ["pytest", "ruff"]},
+    zip_safe=True,
+    maintainer="crog_ros developers",
+    maintainer_email="crog-ros@example.org",
+    description="CROG referring grasp synthesis for a dual-UR5e cell, as ROS 2 Jazzy nodes",
+    license="MIT",
+    entry_points={
+        "console_scripts": [
+            "crog = crog_ros.cli:main",
+        ],
+    },
+)

@@ -1,0 +1,23 @@
+"""Shared pytest configuration and fixtures."""
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+# Keep torch from oversubscribing the two cores when several test processes run.
+os.environ.setdefault("OMP_NUM_THREADS", "2")
+# Domain code and test helpers are imported from the source tree.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from ros_harness import RosProcesses  # noqa: E402
+
+
+@pytest.fixture
+def ros():
+    """Real ROS processes in a private DDS domain on loopback, always reaped."""
+    procs = RosProcesses()
+    try:
+        yield procs
+    finally:
+        procs.close()

@@ -1,0 +1,101 @@
+"""Running real ROS processes from tests: isolated DDS domain, bounded waits, reaped processes.
+
+Every ROS test uses `RosProcesses` (through the `ros` fixture in conftest.py): it gives the test a
+domain id no other test of this run uses, keeps discovery on loopback, and kills whatever it
+started when the test ends, pass or fail.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+_domains = itertools.count((os.getpid() % 40) * 5 + 20)
+
+
+def ros_env(domain_id: int) -> dict:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["AMENT_PREFIX_PATH"] = sys.prefix
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("OMP_NUM_THREADS", "2")
+    return env
+
+
+class RosProcesses:
+    def __init__(self, domain_id: int | None = None):
+        self.domain_id = domain_id if domain_id is not None else next(_domains) % 200
+        self.env = ros_env(self.domain_id)
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, args: list[str], **kwargs) -> subprocess.Popen:
+        """Start a process in this test's domain; stdout/stderr are captured as text."""
+        proc = subprocess.Popen(
+            args,
+            env=self.env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            **kwargs,
+        )
+        self.procs.append(proc)
+        return proc
+
+    def python(self, *args: str, **kwargs) -> subprocess.Popen:
+        return self.start([sys.executable, *args], **kwargs)
+
+    @staticmethod
+    def wait(proc: subprocess.Popen, timeout: float) -> tuple[int, str, str]:
+        """Bounded wait: returns (rc, stdout, stderr); kills the process on timeout."""
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            _kill(proc)
+            out, err = proc.communicate()
+            raise AssertionError(
+                f"process {proc.args} did not finish within {timeout} s\nstdout:\n{out}\nstderr:\n{err}"
+            ) from None
+        return proc.returncode, out, err
+
+    def close(self) -> None:
+        for proc in self.procs:
+            if proc.poll() is None:
+                try:
+                    os.killpg(proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    continue
+        deadline = time.monotonic() + 5.0
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _kill(proc)
+            for stream in (proc.stdout, proc.stderr):
+                if stream:
+                    stream.close()
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=5)
+
+
+def wait_until(predicate, timeout: float, interval: float = 0.05, what: str = "condition"):
+    """Poll `predicate` until it returns a truthy value or `timeout` passes (then AssertionError)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
