@@ -60,7 +60,8 @@ class RosProcesses:
             _kill(proc)
             out, err = proc.communicate()
             raise AssertionError(
-                f"process {proc.args} did not finish within {timeout} s\nstdout:\n{out}\nstderr:\n{err}"
+                f"process {proc.args} did not finish within {timeout} s"
+                f"\nstdout:\n{out}\nstderr:\n{err}"
             ) from None
         return proc.returncode, out, err
 
@@ -91,7 +92,7 @@ def _kill(proc: subprocess.Popen) -> None:
 
 
 def wait_until(predicate, timeout: float, interval: float = 0.05, what: str = "condition"):
-    """Poll `predicate` until it returns a truthy value or `timeout` passes (then AssertionError)."""
+    """Poll `predicate` until it returns something truthy; AssertionError after `timeout`."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         value = predicate()

@@ -33,7 +33,8 @@ def main() -> int:
     lib.mkdir(parents=True, exist_ok=True)
     for old in lib.iterdir():
         old.unlink()
-    scripts = [ep.name for ep in entry_points(group="console_scripts") if ep.value.startswith(PACKAGE)]
+    scripts = [ep.name for ep in entry_points(group="console_scripts")
+               if ep.value.startswith(PACKAGE)]
     for name in scripts:
         if name == "crog":
             continue  # the CLI is not a node

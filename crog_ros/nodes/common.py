@@ -1,0 +1,71 @@
+"""Small pieces every crog_ros node uses: QoS profiles, status messages, the main() wrapper."""
+from __future__ import annotations
+
+import sys
+import traceback
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.qos import (
+    DurabilityPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+    qos_profile_sensor_data,
+)
+
+from crog_msgs.msg import TaskStatus
+
+SENSOR_QOS = qos_profile_sensor_data
+RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Status and answers are few and must not be missed by a late subscriber within a trial.
+EVENT_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+PHASE_NAMES = {TaskStatus.RECEIVED: "received", TaskStatus.PERCEIVED: "perceived",
+               TaskStatus.PLANNING: "planning", TaskStatus.EXECUTING: "executing",
+               TaskStatus.SUCCEEDED: "succeeded", TaskStatus.FAILED: "failed"}
+TERMINAL_PHASES = (TaskStatus.SUCCEEDED, TaskStatus.FAILED)
+
+
+class StartupError(RuntimeError):
+    """A node cannot start (bad parameter, checkpoint that does not load): exit with one line."""
+
+
+def status_msg(node, request_id: str, instruction: str, phase: int, reason: str = "",
+               arm: str = "") -> TaskStatus:
+    msg = TaskStatus(request_id=request_id, instruction=instruction, phase=phase,
+                     node=node.get_name(), arm=arm, reason=reason)
+    msg.stamp = node.get_clock().now().to_msg()
+    return msg
+
+
+def run_node(factory, args=None, threads: int = 4) -> int:
+    """Create the node, spin it on a multi-threaded executor, exit cleanly on Ctrl-C.
+
+    A StartupError (or ValueError/FileNotFoundError during construction) ends the process with a
+    one-line message and exit code 1 instead of a traceback wall.
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = factory()
+        except (StartupError, ValueError, FileNotFoundError) as err:
+            print(f"[crog_ros] cannot start: {err}", file=sys.stderr, flush=True)
+            return 1
+        executor = MultiThreadedExecutor(num_threads=threads)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:  # noqa: BLE001 - last resort: log and exit non-zero
+        traceback.print_exc()
+        return 1
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
