@@ -57,6 +57,10 @@ setup(
     entry_points={
         "console_scripts": [
             "crog = crog_ros.cli:main",
+            "table_cleaning = crog_ros.demo.table_cleaning:main",
+            "arm = crog_ros.nodes.arm:main",
+            "perception = crog_ros.nodes.perception:main",
+            "grasp_executor = crog_ros.nodes.grasp_executor:main",
         ],
     },
 )

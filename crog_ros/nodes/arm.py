@@ -1,0 +1,310 @@
+"""`ros2 run crog_ros arm`: PyBullet stand-in for the UR driver of both arms, grippers and camera.
+
+Interfaces mirror the Universal Robots ROS 2 driver / ros2_control as far as the installable
+message packages allow (see README). One simulation thread owns PyBullet: it applies queued
+commands, steps physics at 240 Hz, and publishes /clock, /joint_states and the camera. ROS
+callbacks only validate and queue work for it, so no PyBullet call ever races another.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from concurrent.futures import Future
+
+import numpy as np
+from geometry_msgs.msg import Pose
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Bool, Float64, Float64MultiArray, Header
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from crog_msgs.msg import SceneObject as SceneObjectMsg
+from crog_msgs.srv import GetObjectPoses, ResetScene
+from crog_ros.nodes.common import RELIABLE_QOS, SENSOR_QOS, run_node
+from crog_ros.nodes.convert import camera_info_msg, image_msg, sec_to_stamp
+from crog_ros.robot import ur5e
+from crog_ros.sim.robot import SimRobot
+from crog_ros.sim.scene import SceneBuilder, SceneRequest
+from crog_ros.sim.world import TIME_STEP, World
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+PARAMETERS = {
+    "real_time_factor": (1.0, "sim seconds per wall second; 0 = as fast as possible"),
+    "camera_rate": (5.0, "Hz (sim time) of colour + depth + camera_info"),
+    "joint_state_rate": (240.0, "Hz (sim time) of /joint_states, at most the physics rate"),
+    "publish_clock": (True, "publish /clock so other nodes can run with use_sim_time"),
+    "world_config": ("", "cell description; empty = the shipped sim/world.yaml"),
+    "initial_scene_seed": (0, "scene built at start-up; -1 = empty table"),
+    "initial_scene_objects": (8, "objects of the start-up scene"),
+}
+
+
+def _scene_object_msg(obj, pose=None) -> SceneObjectMsg:
+    m = SceneObjectMsg(uid=int(obj.uid), label=obj.label, category=obj.category,
+                       instance=obj.instance, color=obj.color, attribute=obj.attribute,
+                       size=[float(s) for s in obj.size])
+    x, y, z, qx, qy, qz, qw = pose if pose is not None else obj.pose
+    m.pose = Pose()
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = float(x), float(y), float(z)
+    o = m.pose.orientation
+    o.x, o.y, o.z, o.w = float(qx), float(qy), float(qz), float(qw)
+    return m
+
+
+class ArmNode(Node):
+    def __init__(self):
+        super().__init__("arm", parameter_overrides=[Parameter("use_sim_time", value=False)])
+        for name, (default, _desc) in PARAMETERS.items():
+            self.declare_parameter(name, default)
+        p = {name: self.get_parameter(name).value for name in PARAMETERS}
+        self.params = p
+        if float(p["real_time_factor"]) < 0:
+            raise ValueError("real_time_factor must be >= 0")
+        if float(p["camera_rate"]) <= 0:
+            raise ValueError("camera_rate must be > 0")
+        self.world = World(p["world_config"] or None)
+        self.robot = SimRobot.create(self.world)
+        self.builder = SceneBuilder(self.world)
+        self.scene = None
+        if int(p["initial_scene_seed"]) >= 0:
+            self.scene = self.builder.build(SceneRequest(seed=int(p["initial_scene_seed"]),
+                                                         num_objects=int(p["initial_scene_objects"])))
+        self._work: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._stopped_published = {}
+
+        group = ReentrantCallbackGroup()
+        self.clock_pub = self.create_publisher(Clock, "/clock", 10)
+        self.js_pub = self.create_publisher(JointState, "/joint_states", SENSOR_QOS)
+        self.rgb_pub = self.create_publisher(Image, "/camera/color/image_raw", SENSOR_QOS)
+        self.depth_pub = self.create_publisher(Image, "/camera/depth/image_raw", SENSOR_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, "/camera/color/camera_info", SENSOR_QOS)
+        self.stop_pubs, self.scale_pubs = {}, {}
+        for arm in self.robot.arms:
+            self.create_subscription(Float64MultiArray,
+                                     f"/{arm}/forward_position_controller/commands",
+                                     lambda m, a=arm: self._on_command(a, m), RELIABLE_QOS,
+                                     callback_group=group)
+            self.create_subscription(JointTrajectory,
+                                     f"/{arm}/scaled_joint_trajectory_controller/joint_trajectory",
+                                     lambda m, a=arm: self._on_trajectory(a, m), RELIABLE_QOS,
+                                     callback_group=group)
+            self.create_subscription(Float64, f"/{arm}/gripper/command",
+                                     lambda m, a=arm: self._on_gripper(a, m), RELIABLE_QOS,
+                                     callback_group=group)
+            self.create_service(Trigger, f"/{arm}/dashboard_client/unlock_protective_stop",
+                                lambda req, res, a=arm: self._on_unlock(a, res),
+                                callback_group=group)
+            self.stop_pubs[arm] = self.create_publisher(Bool, f"/{arm}/protective_stop", LATCHED)
+            self.scale_pubs[arm] = self.create_publisher(
+                Float64, f"/{arm}/speed_scaling_state_broadcaster/speed_scaling", 10)
+        self.create_service(ResetScene, "/sim/reset_scene", self._on_reset, callback_group=group)
+        self.create_service(GetObjectPoses, "/sim/get_object_poses", self._on_poses,
+                            callback_group=group)
+        self._thread = threading.Thread(target=self._loop, name="sim", daemon=True)
+        self._thread.start()
+        n = len(self.scene.objects) if self.scene else 0
+        self.get_logger().info(f"arm node ready: arms {list(self.robot.arms)}, {n} objects, "
+                               f"real-time factor {p['real_time_factor']}")
+
+    # -- callbacks: validate, then queue for the sim thread ---------------------------------
+    def _call(self, fn, timeout: float = 60.0):
+        """Run fn in the sim thread and wait for its result."""
+        fut: Future = Future()
+        self._work.put((fn, fut))
+        return fut.result(timeout=timeout)
+
+    def _reject(self, arm, what, reason):
+        self.get_logger().warn(f"{arm}: {what} rejected: {reason}", throttle_duration_sec=1.0)
+
+    def _on_command(self, arm, msg):
+        def apply():
+            ok, reason = self.robot.arms[arm].command_positions(list(msg.data))
+            if not ok:
+                self._reject(arm, "position command", reason)
+        self._work.put((apply, None))
+
+    def _on_trajectory(self, arm, msg: JointTrajectory):
+        names = list(self.robot.arms[arm].joint_names)
+        if sorted(msg.joint_names) != sorted(names):
+            unknown = sorted(set(msg.joint_names) - set(names))
+            missing = sorted(set(names) - set(msg.joint_names))
+            self._reject(arm, "trajectory", f"joints must be exactly {names} "
+                         f"(unknown {unknown}, missing {missing})")
+            return
+        order = [list(msg.joint_names).index(n) for n in names]
+        try:
+            points = [[pt.positions[i] for i in order] for pt in msg.points]
+        except IndexError:
+            self._reject(arm, "trajectory", "a point has fewer positions than joints")
+            return
+        times = [pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9 for pt in msg.points]
+
+        def apply():
+            ok, reason = self.robot.arms[arm].follow_trajectory(points, times)
+            if not ok:
+                self._reject(arm, "trajectory", reason)
+        self._work.put((apply, None))
+
+    def _on_gripper(self, arm, msg):
+        def apply():
+            ok, reason = self.robot.arms[arm].command_gripper(msg.data)
+            if not ok:
+                self._reject(arm, "gripper command", reason)
+        self._work.put((apply, None))
+
+    def _on_unlock(self, arm, res):
+        def apply():
+            was = self.robot.arms[arm].protective_stop
+            self.robot.arms[arm].reset_protective_stop()
+            return was
+        was = self._call(apply)
+        res.success = True
+        res.message = "protective stop released" if was else "no protective stop was active"
+        return res
+
+    def _on_reset(self, req, res):
+        request = SceneRequest(seed=int(req.seed), num_objects=int(req.num_objects),
+                               mode=req.mode or "cluttered", categories=list(req.categories),
+                               distractors=int(req.distractors))
+
+        def apply():
+            for arm in self.robot.arms.values():
+                arm.reset_protective_stop()
+                arm.reset_joints(ur5e.HOME)
+                arm.command_gripper(arm.stroke)
+            self.scene = self.builder.build(request)
+            self._publish_camera()
+            return self.scene
+        try:
+            scene = self._call(apply)
+        except ValueError as err:
+            res.success, res.message = False, str(err)
+            self.get_logger().warn(f"scene request refused: {err}")
+            return res
+        res.success = True
+        res.message = f"{len(scene.objects)} objects" + (
+            f", {len(scene.removed)} fell off: {scene.removed}" if scene.removed else "")
+        res.objects = [_scene_object_msg(o) for o in scene.objects]
+        return res
+
+    def _on_poses(self, req, res):
+        import pybullet as pb
+
+        def apply():
+            if self.scene is None:
+                return [], None
+            poses = []
+            for o in self.scene.objects:
+                pos, orn = pb.getBasePositionAndOrientation(o.body_id,
+                                                            physicsClientId=self.world.client)
+                poses.append((o, (*pos, *orn)))
+            seg = None
+            if req.with_segmentation:
+                _, _, raw = self.world.render()
+                seg = np.zeros(raw.shape, np.int32)
+                for o in self.scene.objects:
+                    seg[raw == o.body_id] = o.uid
+            return poses, seg
+        poses, seg = self._call(apply)
+        res.objects = [_scene_object_msg(o, pose) for o, pose in poses]
+        if seg is not None:
+            res.segmentation = image_msg(seg, "32SC1", self._header())
+        return res
+
+    # -- the simulation thread ----------------------------------------------------------------
+    def _header(self) -> Header:
+        return Header(stamp=sec_to_stamp(self.robot.time), frame_id=self.world.frame_id)
+
+    def _publish_camera(self):
+        rgb, depth, _ = self.world.render()
+        header = self._header()
+        self.rgb_pub.publish(image_msg(rgb, "rgb8", header))
+        self.depth_pub.publish(image_msg(depth.astype(np.float32), "32FC1", header))
+        self.info_pub.publish(camera_info_msg(self.world.camera, header))
+
+    def _publish_state(self):
+        names, q, v = self.robot.joint_state()
+        js = JointState(header=Header(stamp=sec_to_stamp(self.robot.time)), name=names,
+                        position=q.tolist(), velocity=v.tolist())
+        self.js_pub.publish(js)
+
+    def _publish_safety(self):
+        for name, arm in self.robot.arms.items():
+            if self._stopped_published.get(name) != arm.protective_stop:
+                self._stopped_published[name] = arm.protective_stop
+                self.stop_pubs[name].publish(Bool(data=arm.protective_stop))
+                if arm.protective_stop:
+                    self.get_logger().error(f"{name}: PROTECTIVE STOP: {arm.stop_reason}")
+            self.scale_pubs[name].publish(Float64(data=arm.speed_scaling))
+
+    def _drain(self):
+        while True:
+            try:
+                fn, fut = self._work.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                result = fn()
+                if fut is not None:
+                    fut.set_result(result)
+            except Exception as err:  # noqa: BLE001 - report to the caller, keep simulating
+                if fut is not None:
+                    fut.set_exception(err)
+                else:
+                    self.get_logger().error(f"sim command failed: {err!r}")
+
+    def _loop(self):
+        try:
+            self._simulate()
+        except Exception as err:  # noqa: BLE001 - a shutdown mid-publish ends the loop quietly
+            if self.context.ok():
+                self.get_logger().fatal(f"simulation thread died: {err!r}")
+                raise
+
+    def _simulate(self):
+        p = self.params
+        rtf = float(p["real_time_factor"])
+        js_every = max(1, round(1.0 / (TIME_STEP * float(p["joint_state_rate"]))))
+        cam_every = max(1, round(1.0 / (TIME_STEP * float(p["camera_rate"]))))
+        safety_every = max(1, round(0.04 / TIME_STEP))
+        wall0, sim0, k = time.monotonic(), self.robot.time, 0
+        while not self._stop.is_set():
+            self._drain()
+            self.robot.step(1)
+            k += 1
+            if p["publish_clock"]:
+                self.clock_pub.publish(Clock(clock=sec_to_stamp(self.robot.time)))
+            if k % js_every == 0:
+                self._publish_state()
+            if k % safety_every == 0:
+                self._publish_safety()
+            if k % cam_every == 0:
+                self._publish_camera()
+            if rtf > 0:
+                ahead = (self.robot.time - sim0) / rtf - (time.monotonic() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+                elif ahead < -1.0:  # far behind (renders, resets): do not try to catch up
+                    wall0, sim0 = time.monotonic(), self.robot.time
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        self.world.close()
+
+
+def main(args=None):
+    return run_node(ArmNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,338 @@
+"""`ros2 run crog_ros grasp_executor`: referring grasp -> 3D grasp -> IK -> streamed pick-and-place.
+
+Thin adapter: projection, IK and trajectories are crog_ros.robot domain code (plan_task). This
+node keeps the latest depth/mask/camera_info/joint states, plans each request completely before
+anything moves, then streams the plan's Ruckig setpoints on the node clock (sim time in the demo)
+to `/<arm>/forward_position_controller/commands` and drives the gripper.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import deque
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_msgs.msg import Bool, Float64, Float64MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
+
+from crog_msgs.msg import ReferringGrasp, TaskStatus
+from crog_ros.camera import look_at
+from crog_ros.nodes.common import EVENT_QOS, RELIABLE_QOS, SENSOR_QOS, run_node, status_msg
+from crog_ros.nodes.convert import (
+    ImageError,
+    camera_from_info,
+    depth_from_msg,
+    stamp_to_sec,
+)
+from crog_ros.robot import ur5e
+from crog_ros.robot.grasp_pose import GripperGeometry
+from crog_ros.robot.kinematics import ArmKinematics
+from crog_ros.robot.pick_place import PickPlaceConfig
+from crog_ros.robot.task import ARM_CHOICES, TaskError, plan_task
+from crog_ros.robot.trajectory import JointLimits
+from crog_ros.sim.world import load_world_config
+from crog_ros.transforms import matrix_to_pose7, pose7_to_matrix
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _defaults() -> dict:
+    """Parameter defaults from sim/world.yaml and the UR5e facts (ur5e.py)."""
+    cell = load_world_config()
+    cam = cell["camera"]
+    T_cam = look_at(cam["eye"], cam["target"], cam["up"])
+    grip = GripperGeometry()
+    out = {
+        "camera_extrinsics": (matrix_to_pose7(T_cam),
+                              "world <- camera optical frame [x y z qx qy qz qw]"),
+        "arm": ("auto", "left, right or auto (the arm with the better feasible plan)"),
+        "arms": (["left", "right"], "arms this executor drives"),
+        "gripper_stroke": (grip.stroke, "m, max opening"),
+        "finger_depth": (grip.finger_depth, "m, fingertips below the object's top at the grasp"),
+        "tcp_offset": (grip.tcp_offset, "m, tool0 -> fingertip centre along tool0 z"),
+        "approach_height": (PickPlaceConfig.approach_height, "m, pre-grasp above the grasp"),
+        "lift_height": (PickPlaceConfig.lift_height, "m, lift above the grasp"),
+        "speed_scaling": (1.0, "0..1, scales joint velocity limits"),
+        "max_velocity": (ur5e.MAX_VELOCITY, "rad/s, every joint"),
+        "max_acceleration": (ur5e.DEFAULT_ACCELERATION, "rad/s^2"),
+        "max_jerk": (ur5e.DEFAULT_JERK, "rad/s^3"),
+        "control_rate": (ur5e.CONTROL_RATE_HZ, "Hz, setpoint stream rate (125 or 500)"),
+        "busy_policy": ("queue", "queue or refuse requests that arrive during a task"),
+        "queue_size": (4, "requests waiting when busy_policy is queue"),
+        "joint_state_timeout": (0.5, "s; older joint states are stale"),
+        "sync_tolerance": (0.05, "s between the grasp's frame and the depth frame"),
+        "max_grasps": (5, "ranked grasps tried before giving up"),
+    }
+    for arm, a in cell["arms"].items():
+        out[f"{arm}_base_pose"] = ([*a["base_xyz"], float(a["base_yaw"])],
+                                   f"world pose of {arm}_base_link [x y z yaw]")
+        out[f"{arm}_container"] = (list(a["container_xyz"]), f"{arm} container bottom centre")
+    return out
+
+
+class GraspExecutorNode(Node):
+    def __init__(self):
+        super().__init__("grasp_executor")
+        self.defaults = _defaults()
+        for name, (default, _desc) in self.defaults.items():
+            self.declare_parameter(name, default)
+        p = {name: self.get_parameter(name).value for name in self.defaults}
+        self.params = p
+        if p["arm"] not in ARM_CHOICES:
+            raise ValueError(f"parameter arm must be one of {ARM_CHOICES}, got '{p['arm']}'")
+        if p["busy_policy"] not in ("queue", "refuse"):
+            raise ValueError("parameter busy_policy must be queue or refuse")
+        self.arms = list(p["arms"])
+        self.T_world_cam = pose7_to_matrix(p["camera_extrinsics"])
+        rate = float(p["control_rate"])
+        if rate <= 0:
+            raise ValueError("control_rate must be > 0")
+        limits = JointLimits(velocity=np.full(6, float(p["max_velocity"])),
+                             acceleration=np.full(6, float(p["max_acceleration"])),
+                             jerk=np.full(6, float(p["max_jerk"])))
+        gripper = GripperGeometry(stroke=float(p["gripper_stroke"]),
+                                  finger_depth=float(p["finger_depth"]),
+                                  tcp_offset=float(p["tcp_offset"]))
+        self.config = PickPlaceConfig(
+            approach_height=float(p["approach_height"]), lift_height=float(p["lift_height"]),
+            limits=limits, dt=1.0 / rate, speed_scaling=float(p["speed_scaling"]), gripper=gripper,
+            base_poses={a: ur5e.pose_to_matrix(p[f"{a}_base_pose"][:3], p[f"{a}_base_pose"][3])
+                        for a in self.arms},
+            containers={a: np.asarray(p[f"{a}_container"], float) for a in self.arms})
+        self.kins = {a: ArmKinematics(ur5e.urdf_path(a), ur5e.arm_prefix(a), tip="tool0")
+                     for a in self.arms}
+
+        self._lock = threading.Lock()
+        self.camera = None
+        self._depth = deque(maxlen=10)   # (stamp, depth)
+        self._masks = deque(maxlen=10)   # (stamp, mask)
+        self._joints: dict[str, tuple[float, float]] = {}  # name -> (position, sim time)
+        self._stopped = {a: False for a in self.arms}
+        self._jobs: queue.Queue = queue.Queue(maxsize=max(1, int(p["queue_size"])))
+        self._busy = threading.Event()
+        self._halt = threading.Event()
+
+        io = MutuallyExclusiveCallbackGroup()
+        self.create_subscription(Image, "/camera/depth/image_raw", self._on_depth, SENSOR_QOS,
+                                 callback_group=io)
+        self.create_subscription(CameraInfo, "/camera/color/camera_info", self._on_info,
+                                 SENSOR_QOS, callback_group=io)
+        self.create_subscription(Image, "/crog/mask", self._on_mask, RELIABLE_QOS,
+                                 callback_group=io)
+        self.create_subscription(JointState, "/joint_states", self._on_joints, SENSOR_QOS,
+                                 callback_group=io)
+        self.create_subscription(ReferringGrasp, "/crog/grasps", self._on_request, EVENT_QOS,
+                                 callback_group=ReentrantCallbackGroup())
+        for arm in self.arms:
+            self.create_subscription(Bool, f"/{arm}/protective_stop",
+                                     lambda m, a=arm: self._stopped.__setitem__(a, bool(m.data)),
+                                     LATCHED, callback_group=io)
+        self.status_pub = self.create_publisher(TaskStatus, "/crog/status", EVENT_QOS)
+        self.pose_pub = self.create_publisher(PoseStamped, "/crog/grasp_pose", RELIABLE_QOS)
+        self.marker_pub = self.create_publisher(MarkerArray, "/crog/grasp_markers", RELIABLE_QOS)
+        self.cmd_pubs = {a: self.create_publisher(
+            Float64MultiArray, f"/{a}/forward_position_controller/commands", RELIABLE_QOS)
+            for a in self.arms}
+        self.grip_pubs = {a: self.create_publisher(Float64, f"/{a}/gripper/command", RELIABLE_QOS)
+                          for a in self.arms}
+        self._worker = threading.Thread(target=self._work, name="executor", daemon=True)
+        self._worker.start()
+        self.get_logger().info(f"grasp_executor ready: arms {self.arms}, arm choice {p['arm']}, "
+                               f"{rate:.0f} Hz stream")
+
+    # -- inputs ---------------------------------------------------------------------------
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_depth(self, msg):
+        try:
+            self._depth.append((stamp_to_sec(msg.header.stamp), depth_from_msg(msg)))
+        except ImageError as err:
+            self.get_logger().warn(f"depth frame dropped: {err}", throttle_duration_sec=5.0)
+
+    def _on_mask(self, msg):
+        if msg.encoding == "mono8":
+            mask = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)
+            self._masks.append((stamp_to_sec(msg.header.stamp), mask[:, : msg.width] > 0))
+
+    def _on_info(self, msg):
+        try:
+            self.camera = camera_from_info(msg)
+        except ValueError as err:
+            self.get_logger().warn(f"camera_info ignored: {err}", throttle_duration_sec=5.0)
+
+    def _on_joints(self, msg):
+        now = self._now()
+        with self._lock:
+            for name, pos in zip(msg.name, msg.position, strict=False):
+                self._joints[name] = (float(pos), now)
+
+    def _status(self, req, phase, reason="", arm=""):
+        self.status_pub.publish(status_msg(self, req.request_id, req.instruction, phase, reason,
+                                           arm))
+        if phase == TaskStatus.FAILED:
+            self.get_logger().warn(f"{req.request_id} '{req.instruction}': {reason}")
+
+    def _on_request(self, req: ReferringGrasp):
+        if self._busy.is_set() and self.params["busy_policy"] == "refuse":
+            self._status(req, TaskStatus.FAILED, "busy: another task is running")
+            return
+        try:
+            self._jobs.put_nowait(req)
+        except queue.Full:
+            self._status(req, TaskStatus.FAILED, "busy: task queue is full")
+
+    # -- the task -------------------------------------------------------------------------
+    def _arm_joints(self, arm, names, max_age) -> np.ndarray:
+        now = self._now()
+        with self._lock:
+            got = [self._joints.get(n) for n in names]
+        if any(g is None for g in got):
+            raise TaskError("arm", f"no joint states for {arm} yet")
+        age = now - min(t for _, t in got)
+        if age > max_age:
+            raise TaskError("arm", f"{arm} joint states are {age:.2f} s old (stale)")
+        return np.array([q for q, _ in got])
+
+    def _frame_for(self, frames, stamp, what, tolerance):
+        best = min(frames, key=lambda f: abs(f[0] - stamp), default=None)
+        if best is None or abs(best[0] - stamp) > tolerance:
+            raise TaskError("depth", f"no {what} within {tolerance:.2f} s of the grasp's frame")
+        return best[1]
+
+    def _work(self):
+        while not self._halt.is_set():
+            try:
+                req = self._jobs.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            self._busy.set()
+            try:
+                self._run(req)
+            except TaskError as err:
+                self._status(req, TaskStatus.FAILED, str(err))
+            except Exception as err:  # noqa: BLE001 - every request ends with a status
+                self._status(req, TaskStatus.FAILED, f"internal: {err!r}")
+            finally:
+                self._busy.clear()
+
+    def _run(self, req: ReferringGrasp):
+        self._status(req, TaskStatus.PLANNING)
+        if self.camera is None:
+            raise TaskError("depth", "no camera_info received on /camera/color/camera_info")
+        stamp = stamp_to_sec(req.header.stamp)
+        tol = float(self.params["sync_tolerance"])
+        depth = self._frame_for(self._depth, stamp, "depth frame", tol)
+        try:
+            mask = self._frame_for(self._masks, stamp, "mask", 1e-6)
+        except TaskError:
+            mask = None  # the grasp rectangle alone then gives the depth
+        max_age = float(self.params["joint_state_timeout"])
+        q_now = {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
+                 for a in self.arms}
+        allowed = [a for a in self.arms if not self._stopped[a]]
+        if not allowed or (self.params["arm"] != "auto" and self.params["arm"] not in allowed):
+            raise TaskError("arm", f"{self.params['arm']} arm in protective stop")
+        grasps = np.array([[g.x, g.y, g.width, g.height, g.angle, g.quality] for g in req.grasps])
+        kins = {a: self.kins[a] for a in allowed}
+        task = plan_task(grasps, depth, mask, self.camera, self.T_world_cam, kins, q_now,
+                         self.config, self.params["arm"], int(self.params["max_grasps"]))
+        plan = task.plan
+        self._publish_grasp(req, task)
+        ms = plan.planning_time * 1e3
+        self.get_logger().info(f"{req.request_id}: {plan.arm} arm, grasp #{task.rank}, "
+                               f"{plan.duration:.1f} s, planned in {ms:.0f} ms")
+        self._status(req, TaskStatus.EXECUTING, f"grasp #{task.rank}", plan.arm)
+        self._execute(req, plan)
+        self._status(req, TaskStatus.SUCCEEDED, "object released over the container", plan.arm)
+
+    def _execute(self, req, plan):
+        arm = plan.arm
+        prefix = ur5e.arm_prefix(arm)
+        for step in plan.steps:
+            if self._stopped[arm]:
+                raise TaskError("arm", f"{arm} arm entered protective stop during '{step.name}'")
+            if step.segment is not None:
+                self._stream(arm, step.segment)
+            if step.gripper_opening is not None:
+                self.grip_pubs[arm].publish(Float64(data=float(step.gripper_opening)))
+                self._wait(step.dwell)
+            if step.verify_holding or step.name == "lift":
+                opening = self._finger_opening(prefix)
+                if opening < self.config.gripper.min_holding_opening:
+                    self._abort_pick(arm, plan, step.name)
+                    raise TaskError("slip", f"fingers closed on nothing ({opening * 1e3:.1f} mm)")
+        return True
+
+    def _finger_opening(self, prefix) -> float:
+        names = [prefix + n for n in ur5e.FINGER_JOINT_NAMES]
+        with self._lock:
+            vals = [self._joints.get(n, (0.0, 0.0))[0] for n in names]
+        return ur5e.finger_opening(vals)
+
+    def _abort_pick(self, arm, plan, at_step):
+        """Nothing in the hand: open, and move up out of the clutter if still down at the grasp."""
+        self.grip_pubs[arm].publish(Float64(data=float(self.config.gripper.stroke)))
+        if at_step == "close":
+            for step in plan.steps:
+                if step.name == "lift" and step.segment is not None:
+                    self._stream(arm, step.segment)
+
+    def _stream(self, arm, segment):
+        """Publish each sample at its time on the node clock (sim or wall)."""
+        pub = self.cmd_pubs[arm]
+        t0 = self._now()
+        for t, q in zip(segment.times, segment.positions, strict=True):
+            while self._now() - t0 < t:
+                if self._halt.is_set():
+                    raise TaskError("arm", "executor shutting down")
+                time.sleep(0.0005)
+            pub.publish(Float64MultiArray(data=[float(v) for v in q]))
+
+    def _wait(self, seconds):
+        t0 = self._now()
+        while self._now() - t0 < seconds and not self._halt.is_set():
+            time.sleep(0.002)
+
+    def _publish_grasp(self, req, task):
+        pose = PoseStamped()
+        pose.header.frame_id = "world"
+        pose.header.stamp = req.header.stamp
+        T = task.plan.poses["grasp"]
+        x, y, z, qx, qy, qz, qw = matrix_to_pose7(T)
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = x, y, z
+        o = pose.pose.orientation
+        o.x, o.y, o.z, o.w = qx, qy, qz, qw
+        self.pose_pub.publish(pose)
+        markers = MarkerArray()
+        for i, name in enumerate(("grasp", "pregrasp")):
+            m = Marker(ns="crog_grasp", id=i, type=Marker.CUBE, action=Marker.ADD)
+            m.header = pose.header
+            P = matrix_to_pose7(task.plan.poses[name])
+            m.pose.position.x, m.pose.position.y, m.pose.position.z = P[:3]
+            m.pose.orientation.x, m.pose.orientation.y, m.pose.orientation.z, \
+                m.pose.orientation.w = P[3:]
+            m.scale.x, m.scale.y, m.scale.z = task.grasp.opening_m + 0.02, 0.02, 0.06
+            m.color.r, m.color.g, m.color.b, m.color.a = (0.1, 0.8, 0.2, 0.8) if i == 0 else \
+                (0.9, 0.7, 0.1, 0.5)
+            markers.markers.append(m)
+        self.marker_pub.publish(markers)
+
+    def close(self):
+        self._halt.set()
+        self._worker.join(timeout=2.0)
+
+
+def main(args=None):
+    return run_node(GraspExecutorNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

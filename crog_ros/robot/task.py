@@ -1,0 +1,73 @@
+"""From a ranked list of image grasps to one executable pick-and-place plan (no rclpy).
+
+The executor node calls `plan_task`; it tries the ranked grasps best first and, per grasp, the
+arms allowed by the arm choice, so a good-but-unreachable first grasp does not fail a task that a
+second grasp or the other arm could do. Failures carry a category prefix the demo can count.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from crog_ros.camera import PinholeCamera
+from crog_ros.robot.grasp_pose import GraspPose3D, GraspProjectionError, grasp_to_world
+from crog_ros.robot.pick_place import (
+    PickPlaceConfig,
+    PickPlacePlan,
+    PlanningError,
+    choose_arm,
+)
+
+ARM_CHOICES = ("auto", "left", "right")
+
+
+class TaskError(RuntimeError):
+    """A task that must not move the robot. `reason` starts with a category word."""
+
+    def __init__(self, category: str, detail: str):
+        super().__init__(f"{category}: {detail}")
+        self.category = category
+
+
+@dataclass
+class TaskPlan:
+    plan: PickPlacePlan
+    grasp: GraspPose3D
+    rank: int  # which of the ranked image grasps was used (0 = best)
+
+
+def plan_task(grasps: np.ndarray, depth: np.ndarray, mask: np.ndarray | None,
+              camera: PinholeCamera, T_world_cam: np.ndarray, kins: dict, q_currents: dict,
+              config: PickPlaceConfig, arm_choice: str = "auto",
+              max_grasps: int = 5) -> TaskPlan:
+    """Plan the first ranked grasp that projects to 3D and that an allowed arm can execute."""
+    if arm_choice not in ARM_CHOICES:
+        raise TaskError("arm", f"unknown arm choice '{arm_choice}' (use {', '.join(ARM_CHOICES)})")
+    arms = list(kins) if arm_choice == "auto" else [arm_choice]
+    if any(a not in kins for a in arms):
+        raise TaskError("arm", f"arm '{arm_choice}' is not configured")
+    grasps = np.asarray(grasps, float).reshape(-1, 6)
+    if len(grasps) == 0:
+        raise TaskError("grasp", "no grasp candidates in the request")
+    depth_errors, plan_errors = [], []
+    for rank, g in enumerate(grasps[:max_grasps]):
+        try:
+            pose = grasp_to_world(g, depth, mask, camera, T_world_cam, config.gripper,
+                                  table_z=config.table_z)
+        except GraspProjectionError as err:
+            depth_errors.append(f"#{rank}: {err}")
+            continue
+        if pose.opening_m > config.gripper.stroke:
+            plan_errors.append(f"#{rank}: object {pose.opening_m * 1e3:.0f} mm wider than the "
+                               f"{config.gripper.stroke * 1e3:.0f} mm stroke")
+            continue
+        try:
+            plan = choose_arm(kins, q_currents, pose, config, arms)
+        except PlanningError as err:
+            plan_errors.append(f"#{rank}: {err}")
+            continue
+        return TaskPlan(plan, pose, rank)
+    if plan_errors:
+        raise TaskError("ik", "; ".join(plan_errors))
+    raise TaskError("depth", "; ".join(depth_errors))
