@@ -275,7 +275,8 @@ class GraspExecutorNode(Node):
         names = [prefix + n for n in ur5e.FINGER_JOINT_NAMES]
         with self._lock:
             vals = [self._joints.get(n, (0.0, 0.0))[0] for n in names]
-        return ur5e.finger_opening(vals)
+        # Finger joints are positive when closing, each from 0 (open) to stroke / 2.
+        return float(self.config.gripper.stroke - sum(vals))
 
     def _abort_pick(self, arm, plan, at_step):
         """Nothing in the hand: open, and move up out of the clutter if still down at the grasp."""
