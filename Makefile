@@ -10,6 +10,7 @@ MSG_SOURCES := $(wildcard crog_msgs_py/msg/*.msg crog_msgs_py/srv/*.srv) crog_ms
 # ROS traffic never leaves loopback; tests pick their own domain ids on top of this.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 42
+export FASTRTPS_DEFAULT_PROFILES_FILE ?= $(abspath config/fastdds.xml)
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 export PYTHONUNBUFFERED := 1
 

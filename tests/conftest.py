@@ -8,7 +8,9 @@ import pytest
 # Keep torch from oversubscribing the two cores when several test processes run.
 os.environ.setdefault("OMP_NUM_THREADS", "2")
 # No DDS traffic beyond loopback, whoever runs pytest.
-os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+from crog_ros.dds import loopback_env  # noqa: E402
+
+os.environ.update(loopback_env())
 # Domain code and test helpers are imported from the source tree.
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

@@ -14,14 +14,14 @@ import sys
 import time
 from pathlib import Path
 
+from crog_ros.dds import loopback_env
+
 REPO = Path(__file__).resolve().parent.parent
 _domains = itertools.count((os.getpid() % 40) * 5 + 20)
 
 
 def ros_env(domain_id: int) -> dict:
-    env = dict(os.environ)
-    env["ROS_DOMAIN_ID"] = str(domain_id)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env = loopback_env(domain_id)
     env["AMENT_PREFIX_PATH"] = sys.prefix
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("OMP_NUM_THREADS", "2")
@@ -109,7 +109,7 @@ class RosClient:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        os.environ.update(loopback_env())
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain_id)
         self.node = rclpy.create_node(name, context=self.context)

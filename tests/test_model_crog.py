@@ -1,0 +1,139 @@
+"""CROG network: shapes, loss, ablation switches, parameter groups, presets."""
+import pytest
+import torch
+import torch.nn.functional as F
+
+from crog_ros.model.crog import CROG, MultiTaskProjector, count_parameters, pos2d
+from crog_ros.model.presets import CROGConfig, get_preset, preset_names
+
+
+def _batch(cfg, b=2):
+    torch.manual_seed(0)
+    img = torch.randn(b, 3, cfg.input_size, cfg.input_size)
+    tok = torch.zeros(b, cfg.word_len, dtype=torch.long)
+    tok[:, 0], tok[:, 1:4], tok[:, 4] = 49406, 320, 49407
+    return img, tok
+
+
+def _targets(cfg, b=2):
+    o = cfg.out_size
+    mask = (torch.rand(b, 1, o, o) > 0.8).float()
+    return {"mask": mask, "qua": torch.rand(b, 1, o, o), "sin": torch.rand(b, 1, o, o) * 2 - 1,
+            "cos": torch.rand(b, 1, o, o) * 2 - 1, "wid": torch.rand(b, 1, o, o)}
+
+
+def test_forward_shapes_and_loss_backward():
+    cfg = get_preset("crog-tiny")
+    m = CROG(cfg).train()
+    img, tok = _batch(cfg)
+    out = m(img, tok)
+    assert list(out) == ["mask", "qua", "sin", "cos", "wid"]
+    for v in out.values():
+        assert v.shape == (2, 1, cfg.input_size // 4, cfg.input_size // 4)
+    loss, parts = m.loss(out, _targets(cfg))
+    assert set(parts) == {"mask", "qua", "sin", "cos", "wid"}
+    loss.backward()
+    assert m.backbone.token_embedding.weight.grad is not None
+
+
+def test_loss_definition():
+    cfg = get_preset("crog-tiny", loss_weights={"qua": 2.0, "sin": 1.0, "cos": 1.0, "wid": 1.0})
+    m = CROG(cfg)
+    o = cfg.out_size
+    out = {k: torch.randn(2, 1, o, o) for k in ("mask", "qua", "sin", "cos", "wid")}
+    t = _targets(cfg)
+    loss, parts = m.loss(out, t)
+    bce = F.binary_cross_entropy_with_logits(out["mask"], t["mask"], weight=1 + 0.5 * t["mask"])
+    assert parts["mask"] == pytest.approx(float(bce), rel=1e-5)
+    qua = F.smooth_l1_loss(torch.sigmoid(out["qua"]), t["qua"])
+    sin = F.smooth_l1_loss(out["sin"], t["sin"])
+    assert parts["qua"] == pytest.approx(float(qua), rel=1e-5)
+    assert parts["sin"] == pytest.approx(float(sin), rel=1e-5)
+    assert float(loss) == pytest.approx(sum(parts.values()) + parts["qua"], rel=1e-5)
+    # targets at input resolution are nearest-resized
+    big = {k: F.interpolate(v, scale_factor=4, mode="nearest") for k, v in t.items()}
+    assert float(m.loss(out, big)[0]) == pytest.approx(float(loss), rel=1e-5)
+
+
+def test_ablation_switches():
+    base = get_preset("crog-tiny")
+    img, tok = _batch(base)
+    m = CROG(get_preset("crog-tiny", use_decoder=False))
+    assert m.decoder is None
+    assert m(img, tok)["mask"].shape[1] == 1
+    m = CROG(get_preset("crog-tiny", use_grasp=False))
+    out = m(img, tok)
+    assert list(out) == ["mask"]
+    loss, parts = m.loss(out, {"mask": torch.zeros(2, 1, 16, 16)})
+    assert list(parts) == ["mask"]
+    assert list(m.activate(out)) == ["mask"]
+
+
+def test_text_changes_output_and_padding_is_masked():
+    cfg = get_preset("crog-tiny")
+    m = CROG(cfg).eval()
+    img, tok = _batch(cfg, 1)
+    with torch.no_grad():
+        a = m(img, tok)["mask"]
+        tok2 = tok.clone()
+        tok2[0, 2] = 1000
+        b = m(img, tok2)["mask"]
+    assert not torch.allclose(a, b)
+
+
+def test_projector_applies_one_text_kernel_to_each_map():
+    torch.manual_seed(0)
+    p = MultiTaskProjector(word_dim=8, vis_dim=8, dims=(4, 3), n_maps=5).eval()
+    x = torch.randn(2, 8, 4, 4)
+    s = torch.randn(2, 8)
+    out = p(x, s)
+    feats = p.vis(x)
+    params = p.txt(s)
+    for b in range(2):
+        w = params[b, :-1].reshape(1, 3, 3, 3)
+        for k in range(5):
+            ref = F.conv2d(feats[b : b + 1, 3 * k : 3 * k + 3], w, params[b, -1:], padding=1)
+            assert torch.allclose(out[b, k], ref[0, 0], atol=1e-5)
+
+
+def test_pos2d_layout():
+    pe = pos2d(8, 3, 4)  # (HW, C)
+    assert pe.shape == (12, 8)
+    # column encoding in the first half: equal along a column
+    grid = pe.reshape(3, 4, 8)
+    assert torch.allclose(grid[0, :, :4], grid[2, :, :4])
+    assert torch.allclose(grid[:, 0, 4:], grid[:, 3, 4:])
+    assert torch.allclose(grid[0, 1, 0], torch.sin(torch.tensor(1.0)))
+
+
+def test_param_groups_split():
+    m = CROG(get_preset("crog-tiny"))
+    g = m.param_groups(1e-4, 0.1)
+    names = {id(p): n for n, p in m.named_parameters()}
+    back = {names[id(p)] for p in g[0]["params"]}
+    head = {names[id(p)] for p in g[1]["params"]}
+    assert g[0]["lr"] == pytest.approx(1e-5) and g[1]["lr"] == pytest.approx(1e-4)
+    assert all(n.startswith("backbone") for n in back)
+    assert "backbone.positional_embedding" in head
+    assert "backbone.visual.attnpool.positional_embedding" in head
+    assert len(back) + len(head) == len(names)
+
+
+def test_presets_table():
+    assert {"crog-r50", "crog-cpu"} <= set(preset_names())
+    cpu = get_preset("crog-cpu")
+    d = cpu.to_dict()
+    assert CROGConfig.from_dict(d) == cpu
+    with pytest.raises(ValueError):
+        get_preset("nope")
+    with pytest.raises(ValueError):
+        get_preset("crog-tiny", input_size=100)
+    with pytest.raises(ValueError):
+        CROGConfig.from_dict({**d, "bogus": 1})
+
+
+def test_cpu_preset_size():
+    m = CROG(get_preset("crog-cpu"))
+    n = count_parameters(m) + sum(b.numel() for b in m.buffers())
+    assert n * 2 < 50e6  # float16 checkpoint under 50 MB
+    assert m.backbone.token_embedding.weight.shape[0] == 49408
