@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,23 +34,32 @@ class RosProcesses:
         self.domain_id = domain_id if domain_id is not None else next(_domains) % 200
         self.env = ros_env(self.domain_id)
         self.procs: list[subprocess.Popen] = []
+        self.logs: dict[int, str] = {}
 
-    def start(self, args: list[str], **kwargs) -> subprocess.Popen:
-        """Start a process in this test's domain; stdout/stderr are captured as text."""
-        proc = subprocess.Popen(
-            args,
-            env=self.env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            start_new_session=True,
-            **kwargs,
-        )
+    def start(self, args: list[str], log: bool = True, **kwargs) -> subprocess.Popen:
+        """Start a process in this test's domain.
+
+        With `log` (nodes), output goes to a file (`self.log(proc)` reads it) so a chatty node
+        can never block on a full pipe; otherwise stdout/stderr are pipes for `wait`.
+        """
+        if log:
+            out = tempfile.NamedTemporaryFile("w+", prefix="ros_", suffix=".log", delete=False)
+            kwargs.update(stdout=out, stderr=subprocess.STDOUT)
+        else:
+            kwargs.update(stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        proc = subprocess.Popen(args, env=self.env, text=True, start_new_session=True, **kwargs)
+        if log:
+            self.logs[proc.pid] = out.name
+            out.close()
         self.procs.append(proc)
         return proc
 
+    def log(self, proc: subprocess.Popen) -> str:
+        with open(self.logs[proc.pid]) as f:
+            return f.read()
+
     def python(self, *args: str, **kwargs) -> subprocess.Popen:
-        return self.start([sys.executable, *args], **kwargs)
+        return self.start([sys.executable, *args], log=False, **kwargs)
 
     @staticmethod
     def wait(proc: subprocess.Popen, timeout: float) -> tuple[int, str, str]:
@@ -81,6 +91,11 @@ class RosProcesses:
             for stream in (proc.stdout, proc.stderr):
                 if stream:
                     stream.close()
+        for path in self.logs.values():
+            try:
+                os.unlink(path)
+            except FileNotFoundError:
+                pass
 
 
 def _kill(proc: subprocess.Popen) -> None:

@@ -26,7 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from crog_msgs.msg import SceneObject as SceneObjectMsg
 from crog_msgs.srv import GetObjectPoses, ResetScene
-from crog_ros.nodes.common import RELIABLE_QOS, SENSOR_QOS, run_node
+from crog_ros.nodes.common import COMMAND_QOS, RELIABLE_QOS, SENSOR_QOS, run_node
 from crog_ros.nodes.convert import camera_info_msg, image_msg, sec_to_stamp
 from crog_ros.robot import ur5e
 from crog_ros.sim.robot import SimRobot
@@ -47,10 +47,13 @@ PARAMETERS = {
 }
 
 
-def _scene_object_msg(obj, pose=None) -> SceneObjectMsg:
+def _scene_object_msg(obj, pose=None, aabb=None) -> SceneObjectMsg:
+    """Ground truth of one object; pose/aabb default to those recorded when the scene settled."""
+    lo, hi = aabb if aabb is not None else obj.aabb
     m = SceneObjectMsg(uid=int(obj.uid), label=obj.label, category=obj.category,
                        instance=obj.instance, color=obj.color, attribute=obj.attribute,
-                       size=[float(s) for s in obj.size])
+                       shape=obj.shape, size=[float(s) for s in obj.size],
+                       aabb_min=[float(v) for v in lo], aabb_max=[float(v) for v in hi])
     x, y, z, qx, qy, qz, qw = pose if pose is not None else obj.pose
     m.pose = Pose()
     m.pose.position.x, m.pose.position.y, m.pose.position.z = float(x), float(y), float(z)
@@ -91,7 +94,7 @@ class ArmNode(Node):
         for arm in self.robot.arms:
             self.create_subscription(Float64MultiArray,
                                      f"/{arm}/forward_position_controller/commands",
-                                     lambda m, a=arm: self._on_command(a, m), RELIABLE_QOS,
+                                     lambda m, a=arm: self._on_command(a, m), COMMAND_QOS,
                                      callback_group=group)
             self.create_subscription(JointTrajectory,
                                      f"/{arm}/scaled_joint_trajectory_controller/joint_trajectory",
@@ -204,9 +207,9 @@ class ArmNode(Node):
                 return [], None
             poses = []
             for o in self.scene.objects:
-                pos, orn = pb.getBasePositionAndOrientation(o.body_id,
-                                                            physicsClientId=self.world.client)
-                poses.append((o, (*pos, *orn)))
+                cid = self.world.client
+                pos, orn = pb.getBasePositionAndOrientation(o.body_id, physicsClientId=cid)
+                poses.append((o, (*pos, *orn), pb.getAABB(o.body_id, physicsClientId=cid)))
             seg = None
             if req.with_segmentation:
                 _, _, raw = self.world.render()
@@ -215,7 +218,7 @@ class ArmNode(Node):
                     seg[raw == o.body_id] = o.uid
             return poses, seg
         poses, seg = self._call(apply)
-        res.objects = [_scene_object_msg(o, pose) for o, pose in poses]
+        res.objects = [_scene_object_msg(o, pose, aabb) for o, pose, aabb in poses]
         if seg is not None:
             res.segmentation = image_msg(seg, "32SC1", self._header())
         return res

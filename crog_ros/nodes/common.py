@@ -17,6 +17,9 @@ from crog_msgs.msg import TaskStatus
 
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Streamed setpoints: a burst (a late stream catching up) must not overwrite unsent samples,
+# or the arm sees a jump and stops.
+COMMAND_QOS = QoSProfile(depth=250, reliability=ReliabilityPolicy.RELIABLE)
 # Status and answers are few and must not be missed by a late subscriber within a trial.
 EVENT_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)

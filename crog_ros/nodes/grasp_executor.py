@@ -23,7 +23,14 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from crog_msgs.msg import ReferringGrasp, TaskStatus
 from crog_ros.camera import look_at
-from crog_ros.nodes.common import EVENT_QOS, RELIABLE_QOS, SENSOR_QOS, run_node, status_msg
+from crog_ros.nodes.common import (
+    COMMAND_QOS,
+    EVENT_QOS,
+    RELIABLE_QOS,
+    SENSOR_QOS,
+    run_node,
+    status_msg,
+)
 from crog_ros.nodes.convert import (
     ImageError,
     camera_from_info,
@@ -69,6 +76,8 @@ def _defaults() -> dict:
         "joint_state_timeout": (0.5, "s; older joint states are stale"),
         "sync_tolerance": (0.05, "s between the grasp's frame and the depth frame"),
         "max_grasps": (5, "ranked grasps tried before giving up"),
+        "frame_buffer": (30, "depth frames and masks kept to match a request's frame"),
+        "input_wait": (2.0, "s (wall) a request waits for its camera_info/depth to arrive"),
     }
     for arm, a in cell["arms"].items():
         out[f"{arm}_base_pose"] = ([*a["base_xyz"], float(a["base_yaw"])],
@@ -111,8 +120,8 @@ class GraspExecutorNode(Node):
 
         self._lock = threading.Lock()
         self.camera = None
-        self._depth = deque(maxlen=10)   # (stamp, depth)
-        self._masks = deque(maxlen=10)   # (stamp, mask)
+        self._depth = deque(maxlen=int(p["frame_buffer"]))  # (stamp, depth)
+        self._masks = deque(maxlen=int(p["frame_buffer"]))  # (stamp, mask)
         self._joints: dict[str, tuple[float, float]] = {}  # name -> (position, sim time)
         self._stopped = {a: False for a in self.arms}
         self._jobs: queue.Queue = queue.Queue(maxsize=max(1, int(p["queue_size"])))
@@ -126,8 +135,9 @@ class GraspExecutorNode(Node):
                                  SENSOR_QOS, callback_group=io)
         self.create_subscription(Image, "/crog/mask", self._on_mask, RELIABLE_QOS,
                                  callback_group=io)
+        # joint states come at >= 125 Hz: their own group, so they never delay camera frames
         self.create_subscription(JointState, "/joint_states", self._on_joints, SENSOR_QOS,
-                                 callback_group=io)
+                                 callback_group=MutuallyExclusiveCallbackGroup())
         self.create_subscription(ReferringGrasp, "/crog/grasps", self._on_request, EVENT_QOS,
                                  callback_group=ReentrantCallbackGroup())
         for arm in self.arms:
@@ -138,7 +148,7 @@ class GraspExecutorNode(Node):
         self.pose_pub = self.create_publisher(PoseStamped, "/crog/grasp_pose", RELIABLE_QOS)
         self.marker_pub = self.create_publisher(MarkerArray, "/crog/grasp_markers", RELIABLE_QOS)
         self.cmd_pubs = {a: self.create_publisher(
-            Float64MultiArray, f"/{a}/forward_position_controller/commands", RELIABLE_QOS)
+            Float64MultiArray, f"/{a}/forward_position_controller/commands", COMMAND_QOS)
             for a in self.arms}
         self.grip_pubs = {a: self.create_publisher(Float64, f"/{a}/gripper/command", RELIABLE_QOS)
                           for a in self.arms}
@@ -202,9 +212,12 @@ class GraspExecutorNode(Node):
         return np.array([q for q, _ in got])
 
     def _frame_for(self, frames, stamp, what, tolerance):
-        best = min(frames, key=lambda f: abs(f[0] - stamp), default=None)
-        if best is None or abs(best[0] - stamp) > tolerance:
-            raise TaskError("depth", f"no {what} within {tolerance:.2f} s of the grasp's frame")
+        best = min(list(frames), key=lambda f: abs(f[0] - stamp), default=None)
+        if best is None:
+            raise TaskError("depth", f"no {what} received yet")
+        if abs(best[0] - stamp) > tolerance:
+            raise TaskError("depth", f"no {what} within {tolerance:.2f} s of the grasp's frame "
+                            f"(t={stamp:.3f}; nearest of {len(frames)} is {best[0]:.3f})")
         return best[1]
 
     def _work(self):
@@ -223,13 +236,25 @@ class GraspExecutorNode(Node):
             finally:
                 self._busy.clear()
 
+    def _inputs(self, stamp: float):
+        """camera_info and the depth frame of the request, waiting briefly for late ones."""
+        tol = float(self.params["sync_tolerance"])
+        deadline = time.monotonic() + float(self.params["input_wait"])
+        while True:
+            try:
+                if self.camera is None:
+                    raise TaskError("depth", "no camera_info received on "
+                                    "/camera/color/camera_info")
+                return self.camera, self._frame_for(self._depth, stamp, "depth frame", tol)
+            except TaskError:
+                if time.monotonic() > deadline or self._halt.is_set():
+                    raise
+                time.sleep(0.01)
+
     def _run(self, req: ReferringGrasp):
         self._status(req, TaskStatus.PLANNING)
-        if self.camera is None:
-            raise TaskError("depth", "no camera_info received on /camera/color/camera_info")
         stamp = stamp_to_sec(req.header.stamp)
-        tol = float(self.params["sync_tolerance"])
-        depth = self._frame_for(self._depth, stamp, "depth frame", tol)
+        camera, depth = self._inputs(stamp)
         try:
             mask = self._frame_for(self._masks, stamp, "mask", 1e-6)
         except TaskError:
@@ -242,7 +267,7 @@ class GraspExecutorNode(Node):
             raise TaskError("arm", f"{self.params['arm']} arm in protective stop")
         grasps = np.array([[g.x, g.y, g.width, g.height, g.angle, g.quality] for g in req.grasps])
         kins = {a: self.kins[a] for a in allowed}
-        task = plan_task(grasps, depth, mask, self.camera, self.T_world_cam, kins, q_now,
+        task = plan_task(grasps, depth, mask, camera, self.T_world_cam, kins, q_now,
                          self.config, self.params["arm"], int(self.params["max_grasps"]))
         plan = task.plan
         self._publish_grasp(req, task)
