@@ -76,7 +76,7 @@ def test_camera_model_matches_renderer(world):
     vis = p.createVisualShape(p.GEOM_SPHERE, radius=0.012, rgbaColor=[1, 0, 0, 1],
                               physicsClientId=cid)
     points = [(-0.25, -0.15, 0.05), (0.25, 0.15, 0.05), (0.0, 0.0, 0.1), (0.3, -0.2, 0.02),
-              (-0.3, 0.25, 0.0)]
+              (-0.3, 0.25, 0.03)]
     bodies = [p.createMultiBody(0, -1, vis, basePosition=q, physicsClientId=cid) for q in points]
     try:
         _, depth, seg = world.render()
@@ -103,12 +103,11 @@ def test_scene_is_deterministic_and_on_the_table(builder):
     assert [o.uid for o in b.objects] == list(range(1, len(b.objects) + 1))
     assert len(b.objects) + len(b.removed) == 12
     for o in b.objects:
-        assert abs(o.pose[0]) < 0.7 and abs(o.pose[1]) < 0.45 and o.aabb[0][2] > -0.01
+        assert abs(o.pose[0]) < 0.7 and abs(o.pose[1]) < 0.45 and o.aabb[0][2] > -0.005
         assert abs(np.linalg.norm(o.pose[3:]) - 1) < 1e-6
 
 
 def test_forced_categories_distractors_and_clear(builder, world):
-    before = p.getNumBodies(physicsClientId=world.client)
     scene = builder.build(SceneRequest(seed=2, num_objects=6, mode="isolated",
                                        categories=["apple", "bowl"], distractors=2))
     cats = [o.category for o in scene.objects]
@@ -116,7 +115,8 @@ def test_forced_categories_distractors_and_clear(builder, world):
     counts = {c: cats.count(c) for c in cats}
     assert sum(n - 1 for n in counts.values()) >= 2  # the distractors share a category
     builder.clear()
-    assert p.getNumBodies(physicsClientId=world.client) == before - len(scene.objects)
+    fixed = 1 + len(world.container_ids)  # table and containers stay
+    assert p.getNumBodies(physicsClientId=world.client) == fixed
 
 
 def test_isolated_objects_keep_apart(builder):
@@ -139,3 +139,13 @@ def test_impossible_requests(builder):
         builder.build(SceneRequest(num_objects=2, categories=["apple"], distractors=2))
     with pytest.raises(ValueError, match="mode"):
         builder.build(SceneRequest(mode="messy"))
+
+
+def test_build_fixed_and_tight_aabb(builder, catalog):
+    scene = builder.build_fixed([("lemon_1", 0.0, 0.0, 0.7), ("soda_can_1", 0.2, 0.0, 0.0)])
+    lemon, can = scene.objects
+    d = catalog.instance("lemon_1").body.size[0]
+    assert abs(lemon.aabb[0][2]) < 2e-3 and abs(lemon.aabb[1][2] - d) < 2e-3
+    assert abs(can.aabb[1][2] - 0.122) < 2e-3 and np.allclose(can.pose[:2], (0.2, 0.0), atol=5e-3)
+    with pytest.raises(ValueError, match="apple_8"):
+        builder.build_fixed([("apple_8", 0, 0, 0)])
