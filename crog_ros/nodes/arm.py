@@ -29,7 +29,7 @@ from crog_msgs.srv import GetObjectPoses, ResetScene
 from crog_ros.nodes.common import COMMAND_QOS, RELIABLE_QOS, SENSOR_QOS, run_node
 from crog_ros.nodes.convert import camera_info_msg, image_msg, sec_to_stamp
 from crog_ros.robot import ur5e
-from crog_ros.sim.robot import SimRobot
+from crog_ros.sim.robot import SimArmConfig, SimRobot
 from crog_ros.sim.scene import SceneBuilder, SceneRequest
 from crog_ros.sim.world import TIME_STEP, World
 
@@ -41,6 +41,8 @@ PARAMETERS = {
     "camera_rate": (5.0, "Hz (sim time) of colour + depth + camera_info"),
     "joint_state_rate": (240.0, "Hz (sim time) of /joint_states, at most the physics rate"),
     "publish_clock": (True, "publish /clock so other nodes can run with use_sim_time"),
+    "control_rate": (125.0, "Hz of the streamed setpoints (the executor's control_rate): each "
+                     "is interpolated over one period and checked against the velocity limit"),
     "world_config": ("", "cell description; empty = the shipped sim/world.yaml"),
     "initial_scene_seed": (0, "scene built at start-up; -1 = empty table"),
     "initial_scene_objects": (8, "objects of the start-up scene"),
@@ -74,7 +76,10 @@ class ArmNode(Node):
         if float(p["camera_rate"]) <= 0:
             raise ValueError("camera_rate must be > 0")
         self.world = World(p["world_config"] or None)
-        self.robot = SimRobot.create(self.world)
+        if float(p["control_rate"]) <= 0:
+            raise ValueError("control_rate must be > 0")
+        self.robot = SimRobot.create(
+            self.world, config=SimArmConfig(command_period=1.0 / float(p["control_rate"])))
         self.builder = SceneBuilder(self.world)
         self.scene = None
         if int(p["initial_scene_seed"]) >= 0:

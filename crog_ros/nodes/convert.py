@@ -79,23 +79,15 @@ def image_msg(array: np.ndarray, encoding: str, header=None) -> Image:
 
 def camera_from_info(info: CameraInfo) -> PinholeCamera:
     """Pinhole model of a CameraInfo; an uncalibrated one (K[0] == 0) is refused."""
-    k = np.asarray(info.k, dtype=float).reshape(3, 3)
-    if k[0, 0] <= 0 or k[1, 1] <= 0:
+    if info.k[0] <= 0 or info.k[4] <= 0:
         raise ValueError("camera_info is uncalibrated (fx or fy is 0)")
     if info.width == 0 or info.height == 0:
         raise ValueError("camera_info has no image size")
-    return PinholeCamera(width=int(info.width), height=int(info.height), fx=k[0, 0], fy=k[1, 1],
-                         cx=k[0, 2], cy=k[1, 2])
+    return PinholeCamera.from_camera_info(info)
 
 
 def camera_info_msg(cam: PinholeCamera, header=None) -> CameraInfo:
-    info = CameraInfo()
+    info = CameraInfo(**cam.camera_info_fields())
     if header is not None:
         info.header = header
-    info.width, info.height = int(cam.width), int(cam.height)
-    info.distortion_model = "plumb_bob"
-    info.d = [0.0] * 5
-    info.k = [cam.fx, 0.0, cam.cx, 0.0, cam.fy, cam.cy, 0.0, 0.0, 1.0]
-    info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    info.p = [cam.fx, 0.0, cam.cx, 0.0, 0.0, cam.fy, cam.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     return info

@@ -61,6 +61,7 @@ class PerceptionNode(Node):
                                      min_grounding_score=p["min_grounding_score"])
         self.sync = ApproxTimeSync(tolerance=float(p["sync_tolerance"]))
         self.camera = None
+        self._input_errors: dict[str, str] = {}  # stream -> why its last message was dropped
         self._ids = itertools.count(1)
         self._jobs: queue.Queue = queue.Queue(maxsize=max(1, int(p["queue_size"]) + 1))
         self._busy = threading.Lock()
@@ -97,23 +98,30 @@ class PerceptionNode(Node):
                                f"{err}") from err
 
     # -- frames -------------------------------------------------------------------------------
+    def _dropped(self, stream: str, err: Exception):
+        self._input_errors[stream] = str(err)
+        self.get_logger().warn(f"{stream} dropped: {err}", throttle_duration_sec=5.0)
+
     def _on_color(self, msg: Image):
         try:
             self.sync.add_color(stamp_to_sec(msg.header.stamp), (msg.header, color_from_msg(msg)))
+            self._input_errors.pop("colour frame", None)
         except ImageError as err:
-            self.get_logger().warn(f"colour frame dropped: {err}", throttle_duration_sec=5.0)
+            self._dropped("colour frame", err)
 
     def _on_depth(self, msg: Image):
         try:
             self.sync.add_depth(stamp_to_sec(msg.header.stamp), depth_from_msg(msg))
+            self._input_errors.pop("depth frame", None)
         except ImageError as err:
-            self.get_logger().warn(f"depth frame dropped: {err}", throttle_duration_sec=5.0)
+            self._dropped("depth frame", err)
 
     def _on_info(self, msg: CameraInfo):
         try:
             self.camera = camera_from_info(msg)
+            self._input_errors.pop("camera_info", None)
         except ValueError as err:
-            self.get_logger().warn(f"camera_info ignored: {err}", throttle_duration_sec=5.0)
+            self._dropped("camera_info", err)
 
     # -- instructions -------------------------------------------------------------------------
     def _status(self, rid, text, phase, reason=""):
@@ -154,13 +162,15 @@ class PerceptionNode(Node):
                     self._status(rid, text, TaskStatus.FAILED, f"internal error: {err!r}")
 
     def _answer(self, rid: str, text: str):
+        dropped = "".join(f"; last {k} dropped: {v}" for k, v in self._input_errors.items())
         if self.camera is None:
-            raise PerceptionError("no camera_info received yet on /camera/color/camera_info")
+            raise PerceptionError("no camera_info received yet on /camera/color/camera_info"
+                                  + dropped)
         now = self.get_clock().now().nanoseconds * 1e-9
         try:
             color, depth = self.sync.latest_pair(now, float(self.params["max_frame_age"]))
         except NoFrameError as err:
-            raise PerceptionError(str(err)) from err
+            raise PerceptionError(str(err) + dropped) from err
         header, rgb = color.data
         if (self.camera.width, self.camera.height) != (rgb.shape[1], rgb.shape[0]):
             cam = self.camera

@@ -48,7 +48,7 @@ LINK_MASSES = {  # physical_parameters.yaml
     "wrist_3_link": 0.365,
 }
 
-POSITION_LOW = np.array([-2 * math.pi, -2 * math.pi, -math.pi, -2 * math.pi, -2 * math.pi, -2 * math.pi])
+POSITION_LOW = np.array([-2.0, -2.0, -1.0, -2.0, -2.0, -2.0]) * math.pi  # elbow +-pi
 POSITION_HIGH = -POSITION_LOW
 MAX_VELOCITY = math.pi  # rad/s, every joint (joint_limits.yaml)
 MAX_EFFORT = (150.0, 150.0, 150.0, 28.0, 28.0, 28.0)  # N m
@@ -56,9 +56,9 @@ DEFAULT_ACCELERATION = 5.0  # rad/s^2, ur_moveit_config "chosen conservatively"
 DEFAULT_JERK = 80.0  # rad/s^3; UR publishes none, MoveIt's Ruckig default is 100
 CONTROL_RATE_HZ = 125.0
 
-# Tool pointing straight down, wrist above the table side of the base, elbow up; tool0 at about
-# (0.37, 0.13, 0.32) m in base_link, so the arm stays clear of the camera's workspace view.
-HOME = np.array([0.0, -1.9, 1.9, -1.571, -1.571, 0.0])
+# Tool pointing straight down, elbow up, wrist over the table side of the base: tool0 at
+# (0.30, 0.13, 0.33) m in base_link (tcp 0.17 m above the table), outside the object workspace.
+HOME = np.array([0.0, -2.0, 2.3, -1.8708, -1.5708, 0.0])
 
 
 def joint_names(prefix: str) -> list[str]:
@@ -94,40 +94,33 @@ def pose_to_matrix(xyz, yaw: float = 0.0) -> np.ndarray:
     return T
 
 
-def invert(T: np.ndarray) -> np.ndarray:
-    """Inverse of a rigid 4x4 transform."""
-    out = np.eye(4)
-    out[:3, :3] = T[:3, :3].T
-    out[:3, 3] = -T[:3, :3].T @ T[:3, 3]
-    return out
-
-
-def load_base_poses(world_yaml: str | Path | None = None) -> dict[str, np.ndarray]:
-    """T_world_base per arm from sim/world.yaml (the one source of the cell layout)."""
+def load_cell(world_yaml: str | Path | None = None) -> dict:
+    """sim/world.yaml, the one source of the cell layout (arm bases, containers, camera)."""
     path = Path(world_yaml) if world_yaml else sim_dir() / "world.yaml"
-    cell = yaml.safe_load(path.read_text())
-    return {
-        arm: pose_to_matrix(cfg["base_xyz"], float(cfg["base_yaw"]))
-        for arm, cfg in cell["arms"].items()
-    }
+    return yaml.safe_load(path.read_text())
 
 
-def load_container_positions(world_yaml: str | Path | None = None) -> dict[str, np.ndarray]:
-    """Container bottom-centre (world) per arm from sim/world.yaml."""
-    path = Path(world_yaml) if world_yaml else sim_dir() / "world.yaml"
-    cell = yaml.safe_load(path.read_text())
-    return {arm: np.asarray(cfg["container_xyz"], float) for arm, cfg in cell["arms"].items()}
+def load_base_poses(cell: dict | None = None) -> dict[str, np.ndarray]:
+    """T_world_base per arm (from the cell dict, default sim/world.yaml)."""
+    cell = cell or load_cell()
+    return {arm: pose_to_matrix(c["base_xyz"], float(c["base_yaw"]))
+            for arm, c in cell["arms"].items()}
+
+
+def load_container_positions(cell: dict | None = None) -> dict[str, np.ndarray]:
+    """Container bottom-centre (world) per arm."""
+    cell = cell or load_cell()
+    return {arm: np.asarray(c["container_xyz"], float) for arm, c in cell["arms"].items()}
 
 
 def dh_transform(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
     ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
-    return np.array(
-        [[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st], [0, sa, ca, d], [0, 0, 0, 1]]
-    )
+    return np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],
+                     [0, sa, ca, d], [0, 0, 0, 1]])
 
 
 def dh_fk(q) -> np.ndarray:
-    """base_link -> tool0 from the DH table: Rz(pi) . T_DH_06(q) (measured identity, reference §1.2)."""
+    """base_link -> tool0 from the DH table: Rz(pi) . T_DH_06(q) (reference §1.2, measured)."""
     T = pose_to_matrix((0.0, 0.0, 0.0), math.pi)
     for a, d, alpha, theta in zip(DH_A, DH_D, DH_ALPHA, q, strict=True):
         T = T @ dh_transform(a, d, alpha, theta)

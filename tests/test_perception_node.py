@@ -1,0 +1,180 @@
+"""The perception node as a separate process over real DDS, on a generated scene.
+
+The test process plays the camera (RGB-D + camera_info rendered from a seeded scene) and the
+user (an instruction from the expression engine); it checks the mask against the scene's ground
+truth and that the best grasp lies on the target, and that every bad input gets a FAILED status
+with a reason.
+"""
+import sys
+
+import numpy as np
+import pytest
+from rclpy.qos import qos_profile_sensor_data
+from ros_harness import RosClient, RosProcesses
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header, String
+
+from crog_msgs.msg import ReferringGrasp, TaskStatus
+from crog_ros import models_dir
+from crog_ros.data.expressions import generate_expression
+from crog_ros.data.scene_graph import build_scene_graph
+from crog_ros.metrics import mask_iou
+from crog_ros.nodes.common import EVENT_QOS, RELIABLE_QOS
+from crog_ros.nodes.convert import camera_info_msg, image_msg
+from crog_ros.sim.robot import SimRobot
+from crog_ros.sim.scene import SceneBuilder, SceneRequest
+from crog_ros.sim.world import World
+
+CHECKPOINT = models_dir() / "crog_cpu_default.pt"
+pytestmark = pytest.mark.skipif(not CHECKPOINT.exists(), reason="default model not trained yet")
+
+
+def render_scenes(seeds):
+    """[(rgb, depth, camera, scene, graph)] in the arm node's world (arms parked at home)."""
+    out = []
+    with World() as world:
+        SimRobot.create(world)
+        builder = SceneBuilder(world)
+        for seed in seeds:
+            scene = builder.build(SceneRequest(seed=seed, num_objects=7, mode="isolated"))
+            rgb, depth, seg = world.render()
+            uid_seg = np.zeros(seg.shape, np.int32)
+            for o in scene.objects:
+                uid_seg[seg == o.body_id] = o.uid
+            graph = build_scene_graph(scene, uid_seg, builder.catalog)
+            out.append((rgb, depth, world.camera, uid_seg, graph))
+    return out
+
+
+class Camera:
+    """Publishes one frame (colour, depth, info with one stamp) from the test process."""
+
+    def __init__(self, client):
+        self.c = client
+        self.rgb = client.node.create_publisher(Image, "/camera/color/image_raw",
+                                                qos_profile_sensor_data)
+        self.depth = client.node.create_publisher(Image, "/camera/depth/image_raw",
+                                                  qos_profile_sensor_data)
+        self.info = client.node.create_publisher(CameraInfo, "/camera/color/camera_info",
+                                                 qos_profile_sensor_data)
+
+    def publish(self, rgb=None, depth=None, camera=None, stamp=None, rgb_encoding="rgb8",
+                repeat=3):
+        header = Header(frame_id="camera_color_optical_frame",
+                        stamp=stamp or self.c.node.get_clock().now().to_msg())
+        for _ in range(repeat):
+            if rgb is not None:
+                self.rgb.publish(image_msg(rgb, rgb_encoding, header))
+            if depth is not None:
+                self.depth.publish(image_msg(depth.astype(np.float32), "32FC1", header))
+            if camera is not None:
+                self.info.publish(camera_info_msg(camera, header))
+            self.c.spin_for(0.05)
+        return header
+
+
+@pytest.fixture(scope="module")
+def perception():
+    procs = RosProcesses()
+    node = procs.start([f"{sys.prefix}/bin/perception"])
+    c = RosClient(procs.domain_id)
+    c.status = c.collect(TaskStatus, "/crog/status", EVENT_QOS)
+    c.grasps = c.collect(ReferringGrasp, "/crog/grasps", EVENT_QOS)
+    c.masks = c.collect(Image, "/crog/mask", RELIABLE_QOS)
+    c.overlays = c.collect(Image, "/crog/overlay", RELIABLE_QOS)
+    c.instr = c.node.create_publisher(String, "/instruction", RELIABLE_QOS)
+    c.camera = Camera(c)
+    c.spin_until(lambda: c.instr.get_subscription_count() > 0, 120, "perception up")
+    c.log = lambda: procs.log(node)
+    yield c
+    c.close()
+    procs.close()
+
+
+def ask(c, text, timeout=60):
+    """Send an instruction; return (status list of that request, terminal status)."""
+    n_before = len(c.status)
+    c.instr.publish(String(data=text))
+
+    def terminal():
+        mine = [s for s in c.status[n_before:] if s.instruction == text]
+        if mine and mine[-1].phase in (TaskStatus.PERCEIVED, TaskStatus.FAILED):
+            return mine
+        return None
+    mine = c.spin_until(terminal, timeout, f"an answer to '{text[:40]}'")
+    return mine, mine[-1]
+
+
+def test_bad_inputs_each_fail_with_a_reason(perception):
+    c = perception
+    _, final = ask(c, "pick the red mug")  # nothing published yet
+    assert final.phase == TaskStatus.FAILED and "camera_info" in final.reason
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    cam = render_scenes([0])[0][2]
+    c.camera.publish(camera=cam)
+    _, final = ask(c, "pick the red mug")
+    assert final.phase == TaskStatus.FAILED and "no colour frame" in final.reason, final.reason
+    c.camera.publish(rgb=rgb[..., 0].copy(), rgb_encoding="mono8", camera=cam)
+    _, final = ask(c, "pick the red mug")
+    assert "unsupported colour encoding 'mono8'" in final.reason, final.reason
+    c.camera.publish(rgb=rgb, depth=np.ones((240, 320), np.float32), camera=cam)
+    _, final = ask(c, "pick the red mug")
+    assert final.phase == TaskStatus.FAILED and "does not match" in final.reason, final.reason
+    old = Header().stamp
+    old.sec = 1
+    c.camera.publish(rgb=rgb, depth=np.ones((480, 640), np.float32), camera=cam, stamp=old)
+    _, final = ask(c, "pick the red mug")
+    assert final.phase == TaskStatus.FAILED and "old" in final.reason, final.reason
+    for text in ("", "   \t "):
+        mine, final = ask(c, text)
+        assert [s.phase for s in mine] == [TaskStatus.RECEIVED, TaskStatus.FAILED]
+        assert "empty" in final.reason
+
+
+def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
+    c = perception
+    rng = np.random.default_rng(0)
+    ious, on_target = [], []
+    for rgb, depth, cam, seg, graph in render_scenes([101, 102, 103]):
+        expr = generate_expression(graph, family="name", rng=rng)
+        header = c.camera.publish(rgb=rgb, depth=depth, camera=cam)
+        n_grasps, n_masks = len(c.grasps), len(c.masks)
+        mine, final = ask(c, expr.text)
+        assert final.phase == TaskStatus.PERCEIVED, final.reason
+        c.spin_until(lambda n=n_grasps, m=n_masks: len(c.grasps) > n and len(c.masks) > m, 10,
+                     "grasps and mask")
+        answer, mask_msg = c.grasps[-1], c.masks[-1]
+        assert answer.request_id == mine[0].request_id
+        assert answer.header.stamp == header.stamp == mask_msg.header.stamp
+        mask = np.frombuffer(bytes(mask_msg.data), np.uint8).reshape(480, 640) > 0
+        target = seg == expr.target_uid
+        ious.append(mask_iou(mask, target))
+        g = answer.grasps[0]
+        on_target.append(bool(target[int(round(g.y)), int(round(g.x))]))
+        assert 0.0 <= answer.grounding_score <= 1.0 and answer.mask_area == int(mask.sum())
+    assert np.mean(ious) >= 0.5, ious
+    assert sum(on_target) >= 2, on_target
+    assert len(c.overlays) >= 3
+
+
+def test_over_long_instruction_is_truncated_not_refused(perception):
+    c = perception
+    rgb, depth, cam, _, _ = render_scenes([104])[0]
+    c.camera.publish(rgb=rgb, depth=depth, camera=cam)
+    text = "pick the red apple " + "that is really very close to the other objects " * 20
+    mine, final = ask(c, text)
+    assert final.phase in (TaskStatus.PERCEIVED, TaskStatus.FAILED)
+    assert "empty" not in final.reason
+    c.spin_for(0.5)
+    assert "truncated" in c.log()
+
+
+def test_a_file_that_is_not_a_checkpoint_stops_the_node_with_one_line(tmp_path, ros):
+    bad = tmp_path / "model.pt"
+    bad.write_text("this is not a checkpoint")
+    proc = ros.start([f"{sys.prefix}/bin/perception", "--ros-args", "-p", f"checkpoint:={bad}"],
+                     log=False)
+    rc, out, err = ros.wait(proc, timeout=120)
+    assert rc == 1
+    assert "cannot start" in err and str(bad) in err
+    assert "Traceback" not in err
