@@ -40,7 +40,7 @@ def in_container(obj_msg, arm: str, cell: dict) -> bool:
 @pytest.fixture(scope="module")
 def system():
     procs = RosProcesses()
-    procs.start([f"{sys.prefix}/bin/arm", "--ros-args", "-p", "real_time_factor:=0.0",
+    procs.start([f"{sys.prefix}/bin/arm", "--ros-args", "-p", "real_time_factor:=2.0",
                  "-p", "initial_scene_seed:=-1"])
     procs.start([f"{sys.prefix}/bin/grasp_executor", "--ros-args", "-p", "use_sim_time:=true"])
     client = RosClient(procs.domain_id)
@@ -78,7 +78,10 @@ def test_ground_truth_grasp_puts_the_box_in_a_container(system):
     mask_pub = c.node.create_publisher(Image, "/crog/mask", RELIABLE_QOS)
     grasp_pub = c.node.create_publisher(ReferringGrasp, "/crog/grasps", EVENT_QOS)
     c.spin_until(lambda: grasp_pub.get_subscription_count() > 0
-                 and mask_pub.get_subscription_count() > 0, 30, "executor subscriptions")
+                 and mask_pub.get_subscription_count() > 0
+                 and c.node.count_subscribers("/camera/depth/image_raw") >= 2, 30,
+                 "executor subscriptions")
+    c.spin_for(1.5)  # discovery is not symmetric: let the camera's writer match the executor
     depth_msgs.clear()
     c.spin_for(0.5)
     c.spin_until(lambda: depth_msgs, 30, "a fresh depth frame")

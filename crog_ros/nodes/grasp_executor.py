@@ -78,6 +78,9 @@ def _defaults() -> dict:
         "max_grasps": (5, "ranked grasps tried before giving up"),
         "frame_buffer": (30, "depth frames and masks kept to match a request's frame"),
         "input_wait": (2.0, "s (wall) a request waits for its camera_info/depth to arrive"),
+        "goal_tolerance": (0.01, "rad; a segment is done when every joint is this close to its "
+                           "last setpoint (the gripper acts only then)"),
+        "settle_timeout": (3.0, "s (node clock) to reach a segment's goal before failing"),
     }
     for arm, a in cell["arms"].items():
         out[f"{arm}_base_pose"] = ([*a["base_xyz"], float(a["base_yaw"])],
@@ -286,6 +289,7 @@ class GraspExecutorNode(Node):
                 raise TaskError("arm", f"{arm} arm entered protective stop during '{step.name}'")
             if step.segment is not None:
                 self._stream(arm, step.segment)
+                self._settle(arm, step.segment.positions[-1], step.name)
             if step.gripper_opening is not None:
                 self.grip_pubs[arm].publish(Float64(data=float(step.gripper_opening)))
                 self._wait(step.dwell)
@@ -321,6 +325,24 @@ class GraspExecutorNode(Node):
                     raise TaskError("arm", "executor shutting down")
                 time.sleep(0.0005)
             pub.publish(Float64MultiArray(data=[float(v) for v in q]))
+
+    def _settle(self, arm, q_goal, what):
+        """Wait until the arm is at the segment's goal: streamed setpoints can arrive late (a
+        loaded machine, a fast simulation), and the gripper must not act mid-motion."""
+        names = ur5e.joint_names(ur5e.arm_prefix(arm))
+        tol, timeout = float(self.params["goal_tolerance"]), float(self.params["settle_timeout"])
+        t0 = self._now()
+        while True:
+            # a lagging state only delays this wait (bounded by the timeout); planning is
+            # where stale joints must be refused
+            q = self._arm_joints(arm, names, timeout)
+            err = float(np.max(np.abs(q - q_goal)))
+            if err <= tol:
+                return
+            if self._now() - t0 > timeout or self._halt.is_set():
+                raise TaskError("arm", f"{arm} arm did not reach the end of '{what}' "
+                                f"({err:.3f} rad off after {timeout:.1f} s)")
+            time.sleep(0.002)
 
     def _wait(self, seconds):
         t0 = self._now()
