@@ -8,13 +8,14 @@ import argparse
 import importlib
 import sys
 
-# subcommand -> module providing add_parser(subparsers) that sets `func` on its parser.
-SUBCOMMANDS = {
-    "data": "crog_ros.data.cli",
-    "train": "crog_ros.model.train",
-    "evaluate": "crog_ros.model.evaluate",
-    "predict": "crog_ros.model.predict",
-}
+# Modules providing add_parser(subparsers), each adding its subcommand with `func` set:
+# crog data | train | evaluate | predict.
+SUBCOMMAND_MODULES = (
+    "crog_ros.data.cli",
+    "crog_ros.model.train",
+    "crog_ros.model.evaluate",
+    "crog_ros.model.predict",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -24,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
         "and offline prediction. The ROS nodes are started with `ros2 run crog_ros <node>`.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name, module in SUBCOMMANDS.items():
+    for module in SUBCOMMAND_MODULES:
         try:
             importlib.import_module(module).add_parser(sub)
         except ModuleNotFoundError as err:

@@ -61,7 +61,10 @@ class Perception:
         truncated = cut or bool(pred.truncated)
         if truncated:
             warnings.append("instruction truncated to what the model reads")
-        if pred.score < self.min_grounding_score or not pred.mask.any():
+        if not pred.mask.any():
+            raise PerceptionError(f"referred object not found (empty mask, grounding score "
+                                  f"{pred.score:.2f})")
+        if pred.score < self.min_grounding_score:
             raise PerceptionError(f"referred object not found (grounding score {pred.score:.2f} "
                                   f"< min_grounding_score {self.min_grounding_score:.2f})")
         if len(pred.grasps) == 0:

@@ -50,7 +50,7 @@ def plan_task(grasps: np.ndarray, depth: np.ndarray, mask: np.ndarray | None,
     grasps = np.asarray(grasps, float).reshape(-1, 6)
     if len(grasps) == 0:
         raise TaskError("grasp", "no grasp candidates in the request")
-    depth_errors, plan_errors = [], []
+    depth_errors, width_errors, plan_errors = [], [], []
     for rank, g in enumerate(grasps[:max_grasps]):
         try:
             pose = grasp_to_world(g, depth, mask, camera, T_world_cam, config.gripper,
@@ -59,7 +59,7 @@ def plan_task(grasps: np.ndarray, depth: np.ndarray, mask: np.ndarray | None,
             depth_errors.append(f"#{rank}: {err}")
             continue
         if pose.opening_m > config.gripper.stroke:
-            plan_errors.append(f"#{rank}: object {pose.opening_m * 1e3:.0f} mm wider than the "
+            width_errors.append(f"#{rank}: object {pose.opening_m * 1e3:.0f} mm wider than the "
                                f"{config.gripper.stroke * 1e3:.0f} mm stroke")
             continue
         try:
@@ -68,6 +68,9 @@ def plan_task(grasps: np.ndarray, depth: np.ndarray, mask: np.ndarray | None,
             plan_errors.append(f"#{rank}: {err}")
             continue
         return TaskPlan(plan, pose, rank)
+    # the category names the furthest stage any candidate reached
     if plan_errors:
-        raise TaskError("ik", "; ".join(plan_errors))
+        raise TaskError("ik", "; ".join(plan_errors + width_errors + depth_errors))
+    if width_errors:
+        raise TaskError("grasp", "; ".join(width_errors + depth_errors))
     raise TaskError("depth", "; ".join(depth_errors))
