@@ -69,7 +69,8 @@ def test_failures_are_categorised(setup):
                   T_WORLD_CAM, kins, q, cfg)
     far = table_depth(cam, z_top=-1.5)  # a "table" 1.5 m below the real one
     with pytest.raises(TaskError, match="^ik: "):
-        plan_task(grasp_at(cam, [0.0, 0.0, -1.5], width_px=8.0), far, None, cam, T_WORLD_CAM, kins, q, cfg)
+        plan_task(grasp_at(cam, [0.0, 0.0, -1.5], width_px=8.0), far, None, cam, T_WORLD_CAM,
+                  kins, q, cfg)
     with pytest.raises(TaskError, match="^arm: unknown arm choice"):
         plan_task(grasp_at(cam, [0.0, 0.0, 0.05]), depth, None, cam, T_WORLD_CAM, kins, q, cfg,
                   arm_choice="middle")
