@@ -67,10 +67,10 @@ def test_failures_are_categorised(setup):
     with pytest.raises(TaskError, match="^grasp: .*wider than the 85 mm stroke"):
         plan_task(grasp_at(cam, [0.0, 0.0, 0.05], width_px=400.0), depth, None, cam,
                   T_WORLD_CAM, kins, q, cfg)
-    far = table_depth(cam, z_top=-1.5)  # a "table" 1.5 m below the real one
+    # 0.94 m from the left arm's base: beyond a UR5e's reach
     with pytest.raises(TaskError, match="^ik: "):
-        plan_task(grasp_at(cam, [0.0, 0.0, -1.5], width_px=8.0), far, None, cam, T_WORLD_CAM,
-                  kins, q, cfg)
+        plan_task(grasp_at(cam, [0.3, 0.2, 0.05]), depth, None, cam, T_WORLD_CAM, kins, q, cfg,
+                  arm_choice="left")
     with pytest.raises(TaskError, match="^arm: unknown arm choice"):
         plan_task(grasp_at(cam, [0.0, 0.0, 0.05]), depth, None, cam, T_WORLD_CAM, kins, q, cfg,
                   arm_choice="middle")
