@@ -16,7 +16,7 @@ camera:                            # Kinect-like RGB-D, pinhole, registered dept
   cy: 239.5
   near: 0.1
   far: 3.0
-  eye: [0.0, -0.34, 0.86]          # optical centre in world
+  eye: [0.0, -0.24, 0.60]          # optical centre in world (workspace fills the image)
   target: [0.0, 0.02, 0.0]         # point on the optical axis
   up: [0.0, 1.0, 0.0]              # world direction that appears as image "up"
   frame_id: camera_color_optical_frame

@@ -11,6 +11,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "2")
 from crog_ros.dds import loopback_env  # noqa: E402
 
 os.environ.update(loopback_env())
+# ament_index look-ups (ros2 run resolution) search the venv prefix, as `make test` sets it.
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 # Domain code and test helpers are imported from the source tree.
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

@@ -55,8 +55,9 @@ def test_box_grasps(builder):
     assert len(rects) >= 3  # across the 40 mm side, at several points along the 150 mm one
     for r in rects:  # the opening is across the box's x axis, the only one that fits
         assert angle_diff(r[4], angle) < math.radians(2)
-        assert abs(r[2] - width) < 1.5
-        assert 6 < r[3] < 20  # jaw: a 20 mm finger at ~0.9 m
+        # within 5 %: rectangles off the centre see the box at a slightly different depth
+        assert abs(r[2] - width) < 0.05 * width
+        assert 6 < r[3] < 25  # jaw: a 20 mm finger at 0.6-0.9 m
     mid = rects[np.argmin(np.linalg.norm(rects[:, :2] - centre, axis=1))]
     assert np.linalg.norm(mid[:2] - centre) < 3.0
     # the other centres lie along the box's y axis through the centre
@@ -81,7 +82,7 @@ def test_upright_cylinder_grasps(builder):
                 break
         assert world_angle is not None, r
         assert np.linalg.norm(r[:2] - centre) < 3.0
-        assert abs(r[2] - width) < 1.5
+        assert abs(r[2] - width) < 0.05 * width
     # distinct angles: the six candidates across the diameter all survive on a free table
     assert len({round(math.degrees(r[4])) for r in rects}) == len(ga.ANGLES_ROUND)
 
@@ -104,7 +105,8 @@ def test_only_fitting_axes_and_visible_targets(builder):
     scene, (rects,) = annotate_alone(builder, [("kleenex_1", 0.0, 0.0, 0.0)])
     obj = scene.objects[0]
     across = expected_rect(builder.world, obj, obj.rotation[:2, 1], 0.075, obj.aabb[1][2])[2]
-    assert len(rects) and all(angle_diff(r[4], across) < math.radians(2) for r in rects)
+    # 3 degrees: perspective turns the grasps off the centre line slightly in the image
+    assert len(rects) and all(angle_diff(r[4], across) < math.radians(3) for r in rects)
     _, depth, seg = builder.world.render()  # never across the 120 mm side; hidden: no grasps
     assert len(ga.annotate(obj, builder.world, depth, np.zeros(seg.shape, np.uint8))) == 0
     builder.clear()
@@ -135,7 +137,7 @@ def test_layout_and_card(dataset):
                 rgb = cv2.imread(str(dataset / seq / "rgb" / im), cv2.IMREAD_UNCHANGED)
                 depth = cv2.imread(str(dataset / seq / "depth" / im), cv2.IMREAD_UNCHANGED)
                 assert rgb.shape == (480, 640, 3) and rgb.dtype == np.uint8
-                assert depth.dtype == np.uint16 and 700 < np.median(depth) < 1100
+                assert depth.dtype == np.uint16 and 450 < np.median(depth) < 1100  # table
     multiple = ocid.load_expressions(dataset, "multiple", "train")
     unique = ocid.load_expressions(dataset, "unique", "train")
     assert {u["question_index"] for u in unique} <= {m["question_index"] for m in multiple}
@@ -150,7 +152,7 @@ def test_loader_sample(dataset):
     assert len(ds) > 0
     s = ds[0]
     assert s["img"].shape == (480, 640, 3) and s["img"].dtype == np.uint8
-    assert s["depth"].dtype == np.float32 and 0.7 < np.median(s["depth"]) < 1.1
+    assert s["depth"].dtype == np.float32 and 0.45 < np.median(s["depth"]) < 1.1
     assert s["mask"].dtype == bool and s["mask"].any()
     ys, xs = np.nonzero(s["mask"])
     assert list(s["bbox"]) == [xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]

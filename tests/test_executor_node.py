@@ -152,9 +152,10 @@ def test_arms_in_protective_stop_fail(executor):
 
 
 def test_unreachable_grasp_fails(executor):
-    # A grasp on a "table" 3 m below the camera: far out of both arms' reach.
+    # A narrow grasp on a surface 2.9 m from the camera: about 1 m beyond both arms.
     for msgs in executor.commands:
         msgs.clear()
-    s = send(executor, GOOD, header(executor), depth=np.full((480, 640), 2.9, np.float32))
+    narrow = [Grasp(x=320.0, y=240.0, angle=0.0, width=8.0, height=20.0, quality=0.9)]
+    s = send(executor, narrow, header(executor), depth=np.full((480, 640), 2.9, np.float32))
     assert s.phase == TaskStatus.FAILED and s.reason.startswith(("ik:", "depth:")), s.reason
     assert_no_motion(executor)

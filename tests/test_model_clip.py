@@ -136,6 +136,7 @@ def _release_like(model):
     return sd
 
 
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
 @pytest.mark.parametrize("kind", ["state_dict", "torchscript"])
 def test_load_roundtrip(tmp_path, kind):
     src = _tiny_clip(seed=1)

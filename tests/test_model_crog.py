@@ -45,7 +45,7 @@ def test_loss_definition():
     loss, parts = m.loss(out, t)
     bce = F.binary_cross_entropy_with_logits(out["mask"], t["mask"], weight=1 + 0.5 * t["mask"])
     assert parts["mask"] == pytest.approx(float(bce), rel=1e-5)
-    qua = F.smooth_l1_loss(torch.sigmoid(out["qua"]), t["qua"])
+    qua = F.smooth_l1_loss(out["qua"], t["qua"])
     sin = F.smooth_l1_loss(out["sin"], t["sin"])
     assert parts["qua"] == pytest.approx(float(qua), rel=1e-5)
     assert parts["sin"] == pytest.approx(float(sin), rel=1e-5)
@@ -116,7 +116,7 @@ def test_param_groups_split():
     assert all(n.startswith("backbone") for n in back)
     assert "backbone.positional_embedding" in head
     assert "backbone.visual.attnpool.positional_embedding" in head
-    assert len(back) + len(head) == len(names)
+    assert len(back) + len(head) == len(names) - 1  # logit_scale is frozen (unused)
 
 
 def test_presets_table():
@@ -137,3 +137,33 @@ def test_cpu_preset_size():
     n = count_parameters(m) + sum(b.numel() for b in m.buffers())
     assert n * 2 < 50e6  # float16 checkpoint under 50 MB
     assert m.backbone.token_embedding.weight.shape[0] == 49408
+
+
+def test_cpu_loss_additions():
+    cfg = get_preset("crog-tiny", mask_dice_weight=1.0, grasp_fg_weight=10.0)
+    m = CROG(cfg)
+    o = cfg.out_size
+    torch.manual_seed(1)
+    out = {k: torch.randn(2, 1, o, o) for k in ("mask", "qua", "sin", "cos", "wid")}
+    t = _targets(cfg)
+    loss, parts = m.loss(out, t)
+    p = torch.sigmoid(out["mask"]).flatten(1)
+    g = t["mask"].flatten(1)
+    dice = (1 - (2 * (p * g).sum(1) + 1) / (p.sum(1) + g.sum(1) + 1)).mean()
+    assert parts["dice"] == pytest.approx(float(dice), rel=1e-5)
+    w = 1 + 10 * (t["qua"] > 0.05).float()
+    sin = (F.smooth_l1_loss(out["sin"], t["sin"], reduction="none") * w).sum() / w.sum()
+    assert parts["sin"] == pytest.approx(float(sin), rel=1e-5)
+    assert float(loss) == pytest.approx(sum(parts.values()), rel=1e-5)
+
+
+def test_shared_image_index_equals_duplicated_images():
+    cfg = get_preset("crog-tiny")
+    m = CROG(cfg).eval()
+    img, tok = _batch(cfg, 2)
+    tok[1, 2] = 777
+    with torch.no_grad():
+        a = m(img[:1], tok, torch.tensor([0, 0]))
+        b = m(img[:1].expand(2, -1, -1, -1), tok)
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=1e-5)

@@ -9,6 +9,7 @@ from crog_ros.model.predictor import postprocess
 from crog_ros.model.presets import get_preset
 from crog_ros.model.transforms import (
     CROGTrainDataset,
+    SceneBatchSampler,
     color_jitter,
     dequantize_targets,
     letterbox_affine,
@@ -117,7 +118,25 @@ def test_dataset_cache_and_items(tmp_path):
     other = CROGTrainDataset(samples[:2], 64, 17, cache_file=tmp_path / "c.npz",
                              cache_key="other")
     assert len(other) == 2  # different key -> rebuilt
-    batch = CROGTrainDataset.collate([ds[0], ds[1]])
-    assert batch["image"].dtype == torch.uint8 and batch["tokens"].shape == (2, 17)
+    batch = CROGTrainDataset.collate([ds[0], ds[1], ds[2]])  # 0 and 1 share their image
+    assert batch["image"].dtype == torch.uint8 and batch["tokens"].shape == (3, 17)
+    assert batch["image"].shape[0] == 2 and batch["image_index"].tolist() == [0, 0, 1]
     x = normalize_batch(color_jitter(batch["image"], torch.Generator().manual_seed(0)))
     assert x.shape == (2, 3, 64, 64) and torch.isfinite(x).all()
+
+
+def test_scene_batch_sampler():
+    image_of = np.repeat(np.arange(10), 5)  # 10 images x 5 expressions
+    s = SceneBatchSampler(image_of, batch_size=4, per_image=2, seed=0)
+    batches = list(s)
+    assert len(batches) == len(s) == 10  # 20 pairs -> 10 batches of 2 pairs
+    for b in batches:
+        imgs = image_of[b]
+        assert len(b) == 4 and imgs[0] == imgs[1] and imgs[2] == imgs[3]
+    assert len({i for b in batches for i in b}) == 40
+    s.set_epoch(1)
+    assert list(s) != batches
+    r0 = SceneBatchSampler(image_of, 4, 2, seed=0, rank=0, world=2)
+    r1 = SceneBatchSampler(image_of, 4, 2, seed=0, rank=1, world=2)
+    b0, b1 = list(r0), list(r1)
+    assert len(b0) == len(b1) == 5 and not ({i for b in b0 for i in b} & {i for b in b1 for i in b})

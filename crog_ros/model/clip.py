@@ -5,15 +5,16 @@
   positional embedding is resized bicubically to the current grid, plus a ``connect`` residual
   1x1 conv + BN branch). ``forward`` returns the stride 8 / 16 / 32 features (v3, v4, v5).
 - :class:`TextTransformer` parts live directly on :class:`CLIP` (``token_embedding``,
-  ``positional_embedding``, ``transformer.resblocks.N``, ``ln_final``, ``text_projection``) so that
-  ``CLIP.state_dict()`` keys equal those of ``torch.jit.load("RN50.pt").state_dict()`` (plus the CRIS
-  ``visual.attnpool.connect.*`` keys that the release does not have).
+  ``positional_embedding``, ``transformer.resblocks.N``, ``ln_final``, ``text_projection``) so
+  that ``CLIP.state_dict()`` keys equal those of ``torch.jit.load("RN50.pt").state_dict()`` (plus
+  the CRIS ``visual.attnpool.connect.*`` keys that the release does not have).
 - :func:`load_clip_weights` loads a local RN50.pt (TorchScript archive or plain state dict) and
   returns a :class:`LoadReport`; nothing is dropped silently.
 """
 from __future__ import annotations
 
 import math
+import warnings
 import zipfile
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -82,7 +83,7 @@ class AttentionPool2d(nn.Module):
         self._pos_cache: tuple[tuple, torch.Tensor] | None = None
 
     def grid_pos_embed(self, h: int, w: int) -> torch.Tensor:
-        """Positional embedding of the spatial tokens (cls row dropped), resized to (h, w): (HW, C)."""
+        """Spatial-token positional embedding (cls row dropped) resized to (h, w): (HW, C)."""
         pe = self.positional_embedding
         cacheable = not self.training and not torch.is_grad_enabled()
         key = (h, w, pe._version, pe.device, pe.dtype)
@@ -145,16 +146,19 @@ class ModifiedResNet(nn.Module):
         mods += [Bottleneck(self._inplanes, planes) for _ in range(1, blocks)]
         return nn.Sequential(*mods)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor, return_stride4: bool = False):
+        """-> (v3, v4, v5) at strides 8/16/32 (plus the stride-4 layer1 map if asked)."""
         x = x.to(self.conv1.weight.dtype)
         x = self.relu(self.bn1(self.conv1(x)))
         x = self.relu(self.bn2(self.conv2(x)))
         x = self.relu(self.bn3(self.conv3(x)))
         x = self.avgpool(x)
-        x = self.layer1(x)
-        v3 = self.layer2(x)
+        s4 = self.layer1(x)
+        v3 = self.layer2(s4)
         v4 = self.layer3(v3)
         v5 = self.attnpool(self.layer4(v4))
+        if return_stride4:
+            return v3, v4, v5, s4
         return v3, v4, v5
 
 
@@ -199,7 +203,9 @@ class Transformer(nn.Module):
         super().__init__()
         self.width = width
         self.layers = layers
-        self.resblocks = nn.ModuleList([ResidualAttentionBlock(width, heads) for _ in range(layers)])
+        self.resblocks = nn.ModuleList(
+            [ResidualAttentionBlock(width, heads) for _ in range(layers)]
+        )
 
     def forward(self, x: torch.Tensor, attn_mask: torch.Tensor | None = None) -> torch.Tensor:
         for block in self.resblocks:
@@ -257,7 +263,8 @@ class CLIP(nn.Module):
         std = ap.c_proj.in_features**-0.5
         for lin in (ap.q_proj, ap.k_proj, ap.v_proj, ap.c_proj):
             nn.init.normal_(lin.weight, std=std)
-        for stage in (self.visual.layer1, self.visual.layer2, self.visual.layer3, self.visual.layer4):
+        v = self.visual
+        for stage in (v.layer1, v.layer2, v.layer3, v.layer4):
             for name, p in stage.named_parameters():
                 if name.endswith("bn3.weight"):
                     nn.init.zeros_(p)
@@ -272,8 +279,8 @@ class CLIP(nn.Module):
             nn.init.normal_(block.mlp.c_proj.weight, std=proj_std)
         nn.init.normal_(self.text_projection, std=w**-0.5)
 
-    def encode_image(self, image: torch.Tensor):
-        return self.visual(image)
+    def encode_image(self, image: torch.Tensor, return_stride4: bool = False):
+        return self.visual(image, return_stride4)
 
     def encode_text(self, text: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """text (B, L) long -> word features (B, L, width) after ln_final, sentence (B, embed)."""
@@ -338,7 +345,9 @@ def read_clip_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
             is_jit = any(n.endswith("constants.pkl") or "/code/" in n for n in zf.namelist())
         if is_jit:
             try:
-                return dict(torch.jit.load(str(path), map_location="cpu").state_dict())
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DeprecationWarning)
+                    return dict(torch.jit.load(str(path), map_location="cpu").state_dict())
             except Exception as err:  # noqa: BLE001 - fall back to a plain load below
                 err_jit = err
     try:
@@ -370,10 +379,11 @@ def _resize_pos(tensor: torch.Tensor, target: torch.Size, key: str) -> torch.Ten
 
 
 def load_clip_weights(model: nn.Module, path: str | Path, prefix: str = "") -> LoadReport:
-    """Copy OpenAI CLIP weights from ``path`` into ``model`` (a :class:`CLIP` or a module holding one
-    under ``prefix``, e.g. ``"backbone."``). fp16 tensors are cast to the model's dtype; scalar entries
-    ``input_resolution/context_length/vocab_size`` go to ``report.scalars``; positional embeddings of a
-    different length / grid are resized; every other difference is reported, never dropped silently.
+    """Copy OpenAI CLIP weights from ``path`` into ``model`` (a :class:`CLIP` or a module holding
+    one under ``prefix``, e.g. ``"backbone."``). fp16 tensors are cast to the model's dtype; the
+    scalar entries ``input_resolution/context_length/vocab_size`` go to ``report.scalars``;
+    positional embeddings of a different length / grid are resized; every other difference is
+    reported, never dropped silently.
     """
     sd = read_clip_state_dict(path)
     report = LoadReport(path=str(path))

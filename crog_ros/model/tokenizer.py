@@ -1,7 +1,8 @@
 """CLIP byte-level BPE tokenizer (ids identical to OpenAI's ``clip/simple_tokenizer.py``).
 
 Written from the published facts of the algorithm (reference §8), not copied:
-- text cleaning: ``ftfy.fix_text`` -> ``html.unescape`` twice -> strip -> collapse whitespace -> lower;
+- text cleaning: ``ftfy.fix_text`` -> ``html.unescape`` twice -> strip -> collapse whitespace
+  -> lower;
 - pre-tokenisation with the CLIP regex (needs the ``regex`` module for ``\\p{L}``/``\\p{N}``);
 - each pre-token is UTF-8 encoded and mapped byte -> printable unicode (``bytes_to_unicode``), its
   last symbol gets the ``</w>`` end-of-word marker, and BPE merges are applied by rank;

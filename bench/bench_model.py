@@ -1,0 +1,141 @@
+"""Model benchmarks: batch-1 inference latency (median/p90) per preset, peak RSS, training
+throughput (samples/s) of the CPU preset. Prints one JSON object, writes bench/results/model.json.
+
+    .venv/bin/python bench/bench_model.py [--threads 2] [--presets crog-cpu crog-r50]
+        [--iters 20] [--train-steps 6] [--checkpoint models/crog_cpu_default.pt]
+
+Latency = the full ``Predictor.predict`` path on a 640x480 image (letterbox, tokenize, forward,
+warp back, grasp decoding) and the network forward alone. crog-r50 runs with random weights
+(the architecture cost is what is measured) and fewer iterations.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from crog_ros.model.crog import CROG, count_parameters  # noqa: E402
+from crog_ros.model.fake import fake_samples  # noqa: E402
+from crog_ros.model.predictor import Predictor  # noqa: E402
+from crog_ros.model.presets import get_preset  # noqa: E402
+from crog_ros.model.transforms import (  # noqa: E402
+    CROGTrainDataset,
+    color_jitter,
+    dequantize_targets,
+    normalize_batch,
+)
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def stats(ts: list[float]) -> dict:
+    a = np.asarray(ts) * 1000.0
+    return {"median_ms": round(float(np.median(a)), 2),
+            "p90_ms": round(float(np.percentile(a, 90)), 2),
+            "min_ms": round(float(a.min()), 2), "n": len(ts)}
+
+
+def bench_latency(name: str, iters: int, checkpoint: str | None) -> dict:
+    if checkpoint and name == "crog-cpu" and Path(checkpoint).is_file():
+        pred = Predictor.load(checkpoint)
+        src = "checkpoint"
+    else:
+        torch.manual_seed(0)
+        cfg = get_preset(name)
+        pred = Predictor(CROG(cfg), cfg)
+        src = "random weights"
+    s = fake_samples(1, (480, 640), seed=1)[0]
+    rgb, text = s["img"], "pick the red box on the left"
+    for _ in range(2):
+        pred.predict(rgb, text)
+    full, fwd = [], []
+    img = torch.randn(1, 3, pred.cfg.input_size, pred.cfg.input_size)
+    toks, _ = pred.tokens(text)
+    for _ in range(iters):
+        t = time.perf_counter()
+        pred.predict(rgb, text)
+        full.append(time.perf_counter() - t)
+        with torch.inference_mode():
+            t = time.perf_counter()
+            pred.model(img, toks)
+            fwd.append(time.perf_counter() - t)
+    return {"weights": src, "input_size": pred.cfg.input_size,
+            "params_m": round(count_parameters(pred.model) / 1e6, 2),
+            "predict": stats(full), "forward": stats(fwd)}
+
+
+def bench_train(name: str, batch: int, steps: int) -> dict:
+    cfg = get_preset(name)
+    torch.manual_seed(0)
+    model = CROG(cfg).train()
+    opt = torch.optim.Adam(model.param_groups(cfg.lr, cfg.backbone_lr_mult), lr=cfg.lr)
+    per_image = cfg.per_image
+    ds = CROGTrainDataset(fake_samples(batch, (480, 640), seed=2, per_scene=per_image),
+                          cfg.input_size, cfg.word_len)
+    b = CROGTrainDataset.collate([ds[i] for i in range(batch)])  # batch/per_image images
+    gen = torch.Generator().manual_seed(0)
+    ts = []
+    for i in range(steps + 2):
+        t = time.perf_counter()
+        img = normalize_batch(color_jitter(b["image"], gen))
+        out = model(img, b["tokens"], b["image_index"])
+        loss, _ = model.loss(out, dequantize_targets(b["targets"]))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if i >= 2:
+            ts.append(time.perf_counter() - t)
+    med = float(np.median(ts))
+    return {"batch_size": batch, "expressions_per_image": per_image, "steps": steps,
+            "step_median_s": round(med, 3),
+            "samples_per_s": round(batch / med, 2),
+            "samples_per_s_best": round(batch / min(ts), 2)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--presets", nargs="*", default=["crog-cpu", "crog-r50"])
+    ap.add_argument("--iters", type=int, default=20)
+    ap.add_argument("--r50-iters", type=int, default=3)
+    ap.add_argument("--train-steps", type=int, default=6)
+    ap.add_argument("--train-batch", type=int, default=None)
+    ap.add_argument("--checkpoint", default=str(ROOT / "models" / "crog_cpu_default.pt"))
+    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "model.json"))
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    res = {"machine": {"cpus": os.cpu_count(), "threads": args.threads,
+                       "platform": platform.platform(), "torch": torch.__version__,
+                       "load_avg_start": os.getloadavg()},
+           "latency": {}, "train": {}}
+    for name in args.presets:
+        iters = args.r50_iters if name == "crog-r50" else args.iters
+        res["latency"][name] = bench_latency(name, iters, args.checkpoint)
+        res["latency"][name]["peak_rss_mb_after"] = round(peak_rss_mb(), 1)
+    cpu = get_preset("crog-cpu")
+    res["train"]["crog-cpu"] = bench_train("crog-cpu", args.train_batch or cpu.batch_size,
+                                           args.train_steps)
+    res["peak_rss_mb"] = round(peak_rss_mb(), 1)
+    res["machine"]["load_avg_end"] = os.getloadavg()
+    text = json.dumps(res, indent=2)
+    print(text)
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

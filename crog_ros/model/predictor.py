@@ -1,0 +1,175 @@
+"""Inference API used by the perception node, `crog predict` and `crog evaluate`.
+
+``Predictor.load(path=None)`` (None = the shipped ``models/crog_cpu_default.pt``) ->
+``predict(rgb, text, top_k=5) -> Prediction`` in ORIGINAL image pixels.
+
+Post-processing (:func:`postprocess`), shared with evaluation:
+1. mask probability = sigmoid(mask logits) on the stride-4 grid, warped straight back to the
+   original image with one affine (INTER_LINEAR); mask = prob > ``cfg.mask_threshold`` (0.35).
+2. grasp maps (qua, wid activated as trained: clamp(raw, 0, 1), or sigmoid for presets with
+   ``grasp_sigmoid``; sin, cos raw) are warped back only inside the bounding box
+   of the mask dilated by ``gate_px``; quality outside the dilated mask is zeroed, so grasps land on
+   the referred object (when the mask is empty the whole image is decoded).
+3. ``grasp.decode_grasps`` (peak_local_max, min_distance 2, threshold ``cfg.grasp_threshold``
+   (0.4; crog-cpu 0.2), width = 100 * wid, height 20) -> rows ``[cx, cy, w, h, angle, quality]``
+   best first.
+4. grounding score = mean mask probability inside the predicted mask (max probability if empty).
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from crog_ros import grasp as G
+
+from .presets import CROGConfig
+from .tokenizer import TruncationWarning, tokenize_with_flags
+from .transforms import (
+    CLIP_MEAN,
+    CLIP_STD,
+    letterbox_affine,
+    letterbox_image,
+    output_affine,
+    unwarp_map,
+)
+
+DEFAULT_CHECKPOINT = "crog_cpu_default.pt"
+GATE_PX = 6
+
+
+@dataclass
+class Prediction:
+    mask: np.ndarray  # bool (H, W)
+    mask_prob: np.ndarray  # float32 (H, W)
+    grasps: np.ndarray  # (N, 6) [cx, cy, width, height, angle(rad), quality], best first
+    score: float  # grounding score in [0, 1]
+    truncated: bool
+    text: str = ""
+
+
+def default_checkpoint_path() -> Path:
+    from crog_ros import models_dir
+
+    return models_dir() / DEFAULT_CHECKPOINT
+
+
+def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[int, int],
+                cfg: CROGConfig, top_k: int | None = 5, gate_px: int = GATE_PX,
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Activated stride-4 maps (each (h, w) float32) -> (mask, mask_prob, grasps, score)."""
+    h, w = shape
+    prob = unwarp_map(act["mask"], out_aff, shape, cv2.INTER_LINEAR)
+    np.clip(prob, 0.0, 1.0, out=prob)
+    mask = prob > cfg.mask_threshold
+    score = float(prob[mask].mean()) if mask.any() else float(prob.max(initial=0.0))
+    grasps = np.zeros((0, 6), np.float64)
+    if "qua" in act:
+        if mask.any():
+            k = 2 * gate_px + 1
+            gate = cv2.dilate(mask.astype(np.uint8), cv2.getStructuringElement(
+                cv2.MORPH_ELLIPSE, (k, k)))
+            ys, xs = np.nonzero(gate)
+            margin = 3
+            x0, x1 = max(int(xs.min()) - margin, 0), min(int(xs.max()) + margin + 1, w)
+            y0, y1 = max(int(ys.min()) - margin, 0), min(int(ys.max()) + margin + 1, h)
+            gate = gate[y0:y1, x0:x1]
+        else:
+            x0, y0, x1, y1, gate = 0, 0, w, h, None
+        crop_aff = out_aff.copy()
+        crop_aff[:, 2] += out_aff[:, :2] @ np.array([x0, y0], np.float64)
+        cs = (y1 - y0, x1 - x0)
+        qua = unwarp_map(act["qua"], crop_aff, cs)
+        if gate is not None:
+            qua *= gate
+        sin = unwarp_map(act["sin"], crop_aff, cs)
+        cos = unwarp_map(act["cos"], crop_aff, cs, border=1.0)
+        wid = unwarp_map(act["wid"], crop_aff, cs)
+        grasps = G.decode_grasps(qua, sin, cos, wid, num_peaks=top_k,
+                                 min_distance=cfg.grasp_min_distance,
+                                 threshold=cfg.grasp_threshold)
+        grasps[:, 0] += x0
+        grasps[:, 1] += y0
+    return mask, prob, grasps, score
+
+
+class Predictor:
+    def __init__(self, model, cfg: CROGConfig, checkpoint: dict | None = None, device="cpu",
+                 num_threads: int | None = None):
+        if num_threads:
+            torch.set_num_threads(int(num_threads))
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.cfg = cfg
+        self.checkpoint_meta = {k: v for k, v in (checkpoint or {}).items()
+                                if k not in ("state_dict", "optimizer", "config_obj")}
+        s = cfg.input_size
+        self._img = torch.empty((1, 3, s, s), dtype=torch.float32, device=self.device)
+        self._mean = torch.tensor(CLIP_MEAN, device=self.device).view(3, 1, 1) * 255.0
+        self._std = torch.tensor(CLIP_STD, device=self.device).view(3, 1, 1) * 255.0
+        self._affines: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+    @classmethod
+    def load(cls, path=None, device="cpu", num_threads: int | None = None) -> Predictor:
+        from .checkpoint import model_from_checkpoint
+
+        path = default_checkpoint_path() if path is None else Path(path)
+        if not Path(path).is_file():
+            raise FileNotFoundError(
+                f"checkpoint not found: {path}" + (" (the shipped default is created by "
+                                                   "`crog train`, see models/README.md)"
+                                                   if path.name == DEFAULT_CHECKPOINT else ""))
+        model, cfg, ckpt = model_from_checkpoint(path, map_location="cpu")
+        pred = cls(model, cfg, ckpt, device=device, num_threads=num_threads)
+        pred.path = Path(path)
+        return pred
+
+    def _affine(self, h: int, w: int):
+        key = (h, w)
+        if key not in self._affines:
+            fwd, _ = letterbox_affine(h, w, self.cfg.input_size)
+            self._affines[key] = (fwd, output_affine(fwd, self.cfg.out_stride))
+        return self._affines[key]
+
+    @staticmethod
+    def check_inputs(rgb, text) -> str:
+        if not isinstance(text, str) or not text.strip():
+            raise ValueError("text must be a non-empty referring expression")
+        if not isinstance(rgb, np.ndarray) or rgb.dtype != np.uint8 or rgb.ndim != 3 \
+                or rgb.shape[2] != 3:
+            desc = (f"{rgb.dtype} {rgb.shape}" if isinstance(rgb, np.ndarray)
+                    else type(rgb).__name__)
+            raise ValueError(f"rgb must be a uint8 array of shape (H, W, 3), got {desc}")
+        if rgb.shape[0] < 8 or rgb.shape[1] < 8:
+            raise ValueError(f"image too small: {rgb.shape}")
+        return text.strip()
+
+    def tokens(self, text: str) -> tuple[torch.Tensor, bool]:
+        toks, flags = tokenize_with_flags([text], self.cfg.word_len, warn=False)
+        if flags[0]:
+            warnings.warn(f"instruction longer than {self.cfg.word_len} tokens was truncated: "
+                          f"{text!r}", TruncationWarning, stacklevel=3)
+        return toks.to(self.device), flags[0]
+
+    @torch.inference_mode()
+    def raw_maps(self, rgb: np.ndarray, text: str) -> tuple[dict[str, np.ndarray], bool]:
+        """Activated stride-4 maps for one image and text (letterbox + forward)."""
+        fwd, _ = self._affine(*rgb.shape[:2])
+        lb = letterbox_image(np.ascontiguousarray(rgb), fwd, self.cfg.input_size)
+        x = torch.from_numpy(lb).to(self.device).permute(2, 0, 1)
+        self._img[0].copy_(x).sub_(self._mean).div_(self._std)
+        toks, cut = self.tokens(text)
+        act = self.model.activate(self.model(self._img, toks))
+        return {k: v[0, 0].float().cpu().numpy() for k, v in act.items()}, cut
+
+    def predict(self, rgb: np.ndarray, text: str, top_k: int = 5) -> Prediction:
+        text = self.check_inputs(rgb, text)
+        act, cut = self.raw_maps(rgb, text)
+        _, out_aff = self._affine(*rgb.shape[:2])
+        mask, prob, grasps, score = postprocess(act, out_aff, rgb.shape[:2], self.cfg, top_k)
+        return Prediction(mask=mask, mask_prob=prob, grasps=grasps, score=score, truncated=cut,
+                          text=text)

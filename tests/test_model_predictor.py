@@ -1,0 +1,83 @@
+"""Predictor API: inputs checked, outputs in original pixels, default checkpoint location."""
+import warnings
+
+import numpy as np
+import pytest
+import torch
+
+from crog_ros import models_dir
+from crog_ros.model.checkpoint import CheckpointError, save_checkpoint
+from crog_ros.model.crog import CROG
+from crog_ros.model.fake import fake_samples
+from crog_ros.model.overlay import draw_overlay
+from crog_ros.model.predictor import Prediction, Predictor, default_checkpoint_path
+from crog_ros.model.presets import get_preset
+from crog_ros.model.tokenizer import TruncationWarning
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    torch.manual_seed(0)
+    cfg = get_preset("crog-tiny")
+    path = tmp_path_factory.mktemp("pred") / "tiny.pt"
+    save_checkpoint(path, CROG(cfg), cfg, half=True)
+    return path
+
+
+@pytest.fixture(scope="module")
+def predictor(ckpt):
+    return Predictor.load(ckpt, num_threads=1)
+
+
+def test_predict_outputs(predictor):
+    s = fake_samples(1, (120, 160))[0]
+    p = predictor.predict(s["img"], "pick the red box", top_k=3)
+    assert isinstance(p, Prediction)
+    assert p.mask.shape == (120, 160) and p.mask.dtype == bool
+    assert p.mask_prob.shape == (120, 160) and p.mask_prob.dtype == np.float32
+    assert p.grasps.ndim == 2 and p.grasps.shape[1] == 6 and len(p.grasps) <= 3
+    if len(p.grasps) > 1:
+        assert (np.diff(p.grasps[:, 5]) <= 0).all()
+    assert 0.0 <= p.score <= 1.0 and p.truncated is False
+    assert torch.get_num_threads() == 1
+    # deterministic
+    q = predictor.predict(s["img"], "pick the red box", top_k=3)
+    assert np.array_equal(p.mask_prob, q.mask_prob)
+    img = draw_overlay(s["img"], p.mask, p.grasps, text="pick the red box", score=p.score)
+    assert img.shape == s["img"].shape and img.dtype == np.uint8
+
+
+def test_bad_inputs(predictor):
+    rgb = np.zeros((64, 64, 3), np.uint8)
+    for text in ("", "   ", None):
+        with pytest.raises(ValueError):
+            predictor.predict(rgb, text)
+    for bad in (np.zeros((64, 64), np.uint8), np.zeros((64, 64, 4), np.uint8),
+                np.zeros((64, 64, 3), np.float32), [[1, 2, 3]]):
+        with pytest.raises(ValueError):
+            predictor.predict(bad, "the red box")
+
+
+def test_long_text_truncated_with_warning(predictor):
+    rgb = np.zeros((64, 80, 3), np.uint8)
+    with pytest.warns(TruncationWarning):
+        p = predictor.predict(rgb, "pick the red box to the left of the blue box " * 3)
+    assert p.truncated is True
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert predictor.predict(rgb, "red box").truncated is False
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        Predictor.load(tmp_path / "nope.pt")
+    (tmp_path / "x.pt").write_text("nonsense")
+    with pytest.raises(CheckpointError):
+        Predictor.load(tmp_path / "x.pt")
+
+
+def test_default_path():
+    assert default_checkpoint_path() == models_dir() / "crog_cpu_default.pt"
+    if default_checkpoint_path().is_file():
+        p = Predictor.load()
+        assert p.cfg.name == "crog-cpu"

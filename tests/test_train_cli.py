@@ -1,0 +1,90 @@
+"""train -> evaluate -> predict through the `crog` CLI on a tiny fake OCID-VLG folder."""
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from crog_ros.cli import main
+from crog_ros.model.fake import write_fake_ocid
+from crog_ros.model.train import lr_factor
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("cli")
+    data = write_fake_ocid(tmp / "data", {"train": 8, "val": 4, "test": 4})
+    out = tmp / "run"
+    rc = main(["train", "--data", str(data), "--preset", "crog-tiny", "--epochs", "2",
+               "--batch-size", "4", "--out", str(out), "--val-samples", "4", "--no-progress",
+               "--device", "cpu", "--export", str(tmp / "exported.pt")])
+    assert rc == 0
+    return tmp, data, out
+
+
+def test_train_outputs(trained):
+    tmp, _, out = trained
+    for name in ("best.pt", "last.pt", "log.csv", "curves.png", "summary.json", "config.json"):
+        assert (out / name).is_file(), name
+    assert (tmp / "exported.pt").is_file()
+    rows = (out / "log.csv").read_text().strip().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("epoch,")
+
+
+def test_resume_continues(trained):
+    tmp, data, out = trained
+    rc = main(["train", "--data", str(data), "--preset", "crog-tiny", "--epochs", "3",
+               "--batch-size", "4", "--out", str(out), "--val-samples", "4", "--no-progress",
+               "--device", "cpu", "--resume"])
+    assert rc == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["epochs_done"] == 3
+    assert len((out / "log.csv").read_text().strip().splitlines()) == 4
+
+
+def test_evaluate_json_and_markdown(trained, capsys):
+    tmp, data, out = trained
+    res_path = tmp / "results.json"
+    rc = main(["evaluate", "--checkpoint", str(out / "best.pt"), "--data", str(data),
+               "--split", "test", "--out", str(res_path), "--show", "2"])
+    assert rc == 0
+    res = json.loads(res_path.read_text())
+    for key in ("miou", "precision", "j_at_1", "j_at_any", "per_family", "samples"):
+        assert key in res
+    assert set(res["precision"]) == {"0.5", "0.6", "0.7", "0.8", "0.9"}
+    assert res["samples"] == 4 and set(res["per_family"]) == {"name", "attribute"}
+    assert res_path.with_suffix(".md").read_text().count("|") > 20
+    assert len(list((tmp / "results").glob("*.png"))) == 2
+
+
+def test_predict_cli(trained, capsys):
+    tmp, data, out = trained
+    rgb = np.full((96, 128, 3), 120, np.uint8)
+    rgb[20:40, 30:60] = (220, 30, 30)
+    cv2.imwrite(str(tmp / "a.png"), rgb[:, :, ::-1])
+    capsys.readouterr()
+    rc = main(["predict", "--rgb", str(tmp / "a.png"), "--text", "pick the red box",
+               "--checkpoint", str(out / "best.pt"), "--out", str(tmp / "ov.png")])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert set(res) >= {"mask_area", "grounding_score", "grasps"}
+    assert 0.0 <= res["grounding_score"] <= 1.0
+    assert cv2.imread(str(tmp / "ov.png")).shape == (96, 128, 3)
+    assert main(["predict", "--rgb", str(tmp / "a.png"), "--text", "  ",
+                 "--checkpoint", str(out / "best.pt")]) == 2
+    assert main(["predict", "--rgb", str(tmp / "missing.png"), "--text", "x",
+                 "--checkpoint", str(out / "best.pt")]) == 2
+
+
+def test_evaluate_rejects_non_checkpoint(trained):
+    tmp, data, _ = trained
+    (tmp / "x.txt").write_text("not a model")
+    assert main(["evaluate", "--checkpoint", str(tmp / "x.txt"), "--data", str(data)]) == 2
+
+
+def test_lr_schedule():
+    # MultiStepLR closed form with warm-up
+    assert lr_factor(0, 0, 10, [3], 0.1, 0) == 1.0
+    assert lr_factor(3, 0, 10, [3], 0.1, 0) == pytest.approx(0.1)
+    assert lr_factor(0, 4, 10, [3], 0.1, 10) == pytest.approx(0.5)
+    assert lr_factor(5, 0, 10, [3, 5], 0.1, 10) == pytest.approx(0.01)
