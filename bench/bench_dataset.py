@@ -9,9 +9,7 @@ file written; it extrapolates to the 1,763 scenes of OCID-VLG.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -19,6 +17,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from common import emit, machine  # noqa: E402 (bench/ is sys.path[0])
 
 from crog_ros.data.generate import GenerationParams, generate  # noqa: E402
 
@@ -40,7 +40,6 @@ def main() -> int:
         wall = time.perf_counter() - t0
     samples = sum(v for k, v in card["counts"]["expressions"].items() if k.startswith("multiple"))
     result = {
-        "benchmark": "dataset_generation",
         "scenes": args.scenes,
         "workers": args.workers,
         "mode": args.mode,
@@ -49,13 +48,9 @@ def main() -> int:
         "samples_per_s": round(samples / wall, 2),
         "seconds_per_scene_per_worker": round(wall * args.workers / args.scenes, 3),
         "projected_minutes_for_1763_scenes": round(OCID_VLG_SCENES * wall / args.scenes / 60, 1),
-        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
-                    "processor": platform.processor(), "python": platform.python_version()},
+        "machine": machine(),
     }
-    out = ROOT / "bench" / "results" / "dataset_generation.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2) + "\n")
-    print(json.dumps(result))
+    emit("dataset_generation", result)
     return 0
 
 

@@ -10,9 +10,6 @@ executor's case (current joints near the answer, q + N(0, 0.1)) and a cold start
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -25,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
+from common import emit, machine  # noqa: E402 (bench/ is sys.path[0])
 from test_kinematics import closed_form_ik  # noqa: E402
 
 from crog_ros.robot import ur5e  # noqa: E402
@@ -135,16 +133,9 @@ def main() -> int:
         "ik_tool0": bench_ik(args.poses),
         "ruckig_segment": bench_ruckig(),
         "planning_per_task": bench_planning(args.tasks),
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                    "torch": torch.__version__, "torch_threads": torch.get_num_threads(),
-                    "load_avg_1min": round(os.getloadavg()[0], 2),
-                    "python": platform.python_version()},
+        "machine": machine(torch=torch.__version__, torch_threads=torch.get_num_threads()),
     }
-    text = json.dumps(result, indent=1)
-    print(text)
-    out = ROOT / "bench" / "results" / "bench_ik.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text + "\n")
+    emit("bench_ik", result)
     return 0
 
 

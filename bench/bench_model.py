@@ -11,9 +11,7 @@ warp back, grasp decoding) and the network forward alone. crog-r50 runs with ran
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import resource
 import sys
 import time
@@ -24,6 +22,8 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from common import emit, machine  # noqa: E402 (bench/ is sys.path[0])
 
 from crog_ros.model.crog import CROG, count_parameters  # noqa: E402
 from crog_ros.model.fake import fake_samples  # noqa: E402
@@ -114,12 +114,9 @@ def main(argv=None) -> int:
     ap.add_argument("--train-steps", type=int, default=6)
     ap.add_argument("--train-batch", type=int, default=None)
     ap.add_argument("--checkpoint", default=str(ROOT / "models" / "crog_cpu_default.pt"))
-    ap.add_argument("--out", default=str(ROOT / "bench" / "results" / "model.json"))
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    res = {"machine": {"cpus": os.cpu_count(), "threads": args.threads,
-                       "platform": platform.platform(), "torch": torch.__version__,
-                       "load_avg_start": os.getloadavg()},
+    res = {"machine": machine(threads=args.threads, torch=torch.__version__),
            "latency": {}, "train": {}}
     for name in args.presets:
         iters = args.r50_iters if name == "crog-r50" else args.iters
@@ -129,11 +126,8 @@ def main(argv=None) -> int:
     res["train"]["crog-cpu"] = bench_train("crog-cpu", args.train_batch or cpu.batch_size,
                                            args.train_steps)
     res["peak_rss_mb"] = round(peak_rss_mb(), 1)
-    res["machine"]["load_avg_end"] = os.getloadavg()
-    text = json.dumps(res, indent=2)
-    print(text)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text + "\n")
+    res["machine"]["load_avg_end"] = round(os.getloadavg()[0], 2)
+    emit("model", res)
     return 0
 
 

@@ -10,9 +10,6 @@ time is reported next to wall time: on the shared 2-core machine wall time inclu
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -22,6 +19,8 @@ import pybullet as p
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from common import emit, machine  # noqa: E402 (bench/ is sys.path[0])
 
 from crog_ros.robot import ur5e  # noqa: E402
 from crog_ros.robot.trajectory import plan_segment  # noqa: E402
@@ -91,15 +90,9 @@ def main() -> int:
         "benchmark": "bench_robot",
         "physics": bench_physics(args.seconds),
         "camera_render": bench_render(args.renders),
-        "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                    "load_avg_1min": round(os.getloadavg()[0], 2),
-                    "python": platform.python_version(), "pybullet_api": p.getAPIVersion()},
+        "machine": machine(pybullet_api=p.getAPIVersion()),
     }
-    text = json.dumps(result, indent=1)
-    print(text)
-    out = ROOT / "bench" / "results" / "bench_robot.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text + "\n")
+    emit("bench_robot", result)
     return 0
 
 
