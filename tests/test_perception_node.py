@@ -132,7 +132,10 @@ def test_bad_inputs_each_fail_with_a_reason(perception):
 
 
 def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
+    from crog_ros.model.predictor import Predictor
+
     c = perception
+    offline = Predictor.load()  # the same model in this process: what the node must publish
     rng = np.random.default_rng(0)
     ious, on_target = [], []
     for rgb, depth, cam, seg, graph in render_scenes([101, 102, 103]):
@@ -147,6 +150,10 @@ def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
         assert answer.request_id == mine[0].request_id
         assert answer.header.stamp == header.stamp == mask_msg.header.stamp
         mask = np.frombuffer(bytes(mask_msg.data), np.uint8).reshape(480, 640) > 0
+        expected = offline.predict(rgb, expr.text)
+        assert mask_iou(mask, expected.mask) > 0.98  # the node transports the model's answer
+        np.testing.assert_allclose([answer.grasps[0].x, answer.grasps[0].y],
+                                   expected.grasps[0, :2], atol=2.0)
         target = seg == expr.target_uid
         ious.append(mask_iou(mask, target))
         g = answer.grasps[0]
