@@ -40,7 +40,7 @@ from crog_ros.nodes.convert import (
 from crog_ros.robot import ur5e
 from crog_ros.robot.grasp_pose import GripperGeometry
 from crog_ros.robot.kinematics import ArmKinematics
-from crog_ros.robot.pick_place import PickPlaceConfig
+from crog_ros.robot.pick_place import PickPlaceConfig, PlanningError, plan_retreat
 from crog_ros.robot.task import ARM_CHOICES, TaskError, plan_task
 from crog_ros.robot.trajectory import JointLimits
 from crog_ros.sim.world import load_world_config
@@ -127,6 +127,7 @@ class GraspExecutorNode(Node):
         self._masks = deque(maxlen=int(p["frame_buffer"]))  # (stamp, mask)
         self._joints: dict[str, tuple[float, float]] = {}  # name -> (position, sim time)
         self._stopped = {a: False for a in self.arms}
+        self._last_setpoint: dict[str, np.ndarray] = {}
         self._jobs: queue.Queue = queue.Queue(maxsize=max(1, int(p["queue_size"])))
         self._busy = threading.Event()
         self._halt = threading.Event()
@@ -282,9 +283,17 @@ class GraspExecutorNode(Node):
         self._status(req, TaskStatus.SUCCEEDED, "object released over the container", plan.arm)
 
     def _execute(self, req, plan):
-        arm = plan.arm
+        """Run the plan; after a failure mid-pick, open and retreat home before reporting it."""
+        try:
+            self._run_steps(plan.arm, plan.steps, checked=True)
+        except TaskError as err:
+            if not self._stopped[plan.arm] and not self._halt.is_set():
+                self._recover(plan.arm)
+            raise err
+
+    def _run_steps(self, arm, steps, checked: bool):
         prefix = ur5e.arm_prefix(arm)
-        for step in plan.steps:
+        for step in steps:
             if self._stopped[arm]:
                 raise TaskError("arm", f"{arm} arm entered protective stop during '{step.name}'")
             if step.segment is not None:
@@ -293,12 +302,21 @@ class GraspExecutorNode(Node):
             if step.gripper_opening is not None:
                 self.grip_pubs[arm].publish(Float64(data=float(step.gripper_opening)))
                 self._wait(step.dwell)
-            if step.verify_holding or step.name == "lift":
+            if checked and (step.verify_holding or step.name == "lift"):
                 opening = self._finger_opening(prefix)
                 if opening < self.config.gripper.min_holding_opening:
-                    self._abort_pick(arm, plan, step.name)
                     raise TaskError("slip", f"fingers closed on nothing ({opening * 1e3:.1f} mm)")
-        return True
+
+    def _recover(self, arm):
+        """Open, straight up, home — planned from the last setpoint the arm was given."""
+        q = self._last_setpoint.get(arm)
+        if q is None:
+            return
+        try:
+            steps = plan_retreat(self.kins[arm], q, self.config.base_poses[arm], self.config)
+            self._run_steps(arm, steps, checked=False)
+        except (PlanningError, TaskError) as err:
+            self.get_logger().warn(f"{arm}: retreat after the failure did not complete: {err}")
 
     def _finger_opening(self, prefix) -> float:
         names = [prefix + n for n in ur5e.FINGER_JOINT_NAMES]
@@ -306,14 +324,6 @@ class GraspExecutorNode(Node):
             vals = [self._joints.get(n, (0.0, 0.0))[0] for n in names]
         # Finger joints are positive when closing, each from 0 (open) to stroke / 2.
         return float(self.config.gripper.stroke - sum(vals))
-
-    def _abort_pick(self, arm, plan, at_step):
-        """Nothing in the hand: open, and move up out of the clutter if still down at the grasp."""
-        self.grip_pubs[arm].publish(Float64(data=float(self.config.gripper.stroke)))
-        if at_step == "close":
-            for step in plan.steps:
-                if step.name == "lift" and step.segment is not None:
-                    self._stream(arm, step.segment)
 
     def _stream(self, arm, segment):
         """Publish each sample at its time on the node clock (sim or wall)."""
@@ -325,6 +335,7 @@ class GraspExecutorNode(Node):
                     raise TaskError("arm", "executor shutting down")
                 time.sleep(0.0005)
             pub.publish(Float64MultiArray(data=[float(v) for v in q]))
+            self._last_setpoint[arm] = q
 
     def _settle(self, arm, q_goal, what):
         """Wait until the arm is at the segment's goal: streamed setpoints can arrive late (a
@@ -340,6 +351,9 @@ class GraspExecutorNode(Node):
             if err <= tol:
                 return
             if self._now() - t0 > timeout or self._halt.is_set():
+                if what == "descend":  # the fingers landed on something: not a usable grasp
+                    raise TaskError("grasp", f"descent blocked {err:.3f} rad short of the grasp "
+                                    "(fingers on an object or the table)")
                 raise TaskError("arm", f"{arm} arm did not reach the end of '{what}' "
                                 f"({err:.3f} rad off after {timeout:.1f} s)")
             time.sleep(0.002)
