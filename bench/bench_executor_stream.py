@@ -1,13 +1,14 @@
-"""Setpoint stream of the executor over DDS at 125 Hz and 500 Hz, and the arm node's
-/joint_states rate: arm + grasp_executor run a ground-truth pick (tests/gt_pick.py) while this
-process records when each setpoint arrives (wall clock; the arm runs at real-time factor 1)."""
+"""Executor stream over DDS at 125 Hz and 500 Hz: a ground-truth pick (tests/gt_pick.py) per
+rate, its outcome, the setpoints sent, and the arm node's /joint_states rate.
+
+Stream jitter is not reported: this process only takes messages while the pick helper spins, so
+its receipt times are batched and say nothing about the sender's timing (a send-side measurement
+inside the executor is still to be written)."""
 from __future__ import annotations
 
 import sys
 import time
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
@@ -44,17 +45,10 @@ def run(rate: float) -> dict:
                                                        + m.header.stamp.nanosec * 1e-9),
                                    qos_profile_sensor_data)
         final, _, _, _ = ground_truth_pick(c, 5, "food_box", f"bench-{rate:.0f}")
-        dt = np.diff(arrivals) * 1e3
-        period = 1e3 / rate
-        streaming = dt[dt < 3 * period]  # within segments (between them the executor waits)
         span = (js[-1] - js[0]) if len(js) > 1 else float("nan")
         return {"control_rate_hz": rate, "pick": "succeeded" if final.phase ==
                 TaskStatus.SUCCEEDED else f"failed: {final.reason}",
                 "setpoints": len(arrivals),
-                "interval_ms": {"nominal": round(period, 3),
-                                "median": round(float(np.median(streaming)), 3),
-                                "std": round(float(np.std(streaming)), 3),
-                                "p99": round(float(np.percentile(streaming, 99)), 3)},
                 "joint_states_hz_sim": round((len(js) - 1) / span, 1)}
     finally:
         c.close()
