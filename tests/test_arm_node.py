@@ -43,6 +43,16 @@ def left_q(client) -> np.ndarray:
     return np.array([js.position[list(js.name).index(n)] for n in LEFT])
 
 
+def connected(client, msg_type, topic):
+    """A publisher the arm node has already matched (so the first message is not lost)."""
+    pub = client.node.create_publisher(msg_type, topic, 10)
+    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, f"subscriber of {topic}")
+    return pub
+
+
+TRAJECTORY = "/left/scaled_joint_trajectory_controller/joint_trajectory"
+
+
 def settle(client, seconds=0.5):
     client.joints.clear()
     client.spin_for(seconds)
@@ -60,8 +70,7 @@ def test_joint_states_cover_both_arms_and_fingers(system):
 
 def test_streamed_joint_move_shows_in_joint_states(system):
     client, _ = system
-    pub = client.node.create_publisher(Float64MultiArray, COMMANDS, 10)
-    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, "command subscriber")
+    pub = connected(client, Float64MultiArray, COMMANDS)
     q0 = left_q(client)
     goal = q0.copy()
     goal[0] += 0.3  # shoulder pan, streamed well under the velocity limit
@@ -75,8 +84,7 @@ def test_streamed_joint_move_shows_in_joint_states(system):
 @pytest.mark.parametrize("bad", [[0.0] * 5, [math.nan] * 6])
 def test_malformed_commands_do_not_move_the_arm(system, bad):
     client, _ = system
-    pub = client.node.create_publisher(Float64MultiArray, COMMANDS, 10)
-    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, "command subscriber")
+    pub = connected(client, Float64MultiArray, COMMANDS)
     settle(client)
     before = left_q(client)
     for _ in range(5):
@@ -88,9 +96,7 @@ def test_malformed_commands_do_not_move_the_arm(system, bad):
 
 def test_trajectory_with_unknown_joint_or_bad_times_is_rejected(system):
     client, _ = system
-    pub = client.node.create_publisher(
-        JointTrajectory, "/left/scaled_joint_trajectory_controller/joint_trajectory", 10)
-    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, "trajectory subscriber")
+    pub = connected(client, JointTrajectory, TRAJECTORY)
     settle(client)
     before = left_q(client)
     wrong = JointTrajectory(joint_names=[*LEFT[:5], "left_no_such_joint"])
@@ -109,9 +115,7 @@ def test_trajectory_with_unknown_joint_or_bad_times_is_rejected(system):
 
 def test_trajectory_is_executed(system):
     client, _ = system
-    pub = client.node.create_publisher(
-        JointTrajectory, "/left/scaled_joint_trajectory_controller/joint_trajectory", 10)
-    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, "trajectory subscriber")
+    pub = connected(client, JointTrajectory, TRAJECTORY)
     settle(client)
     goal = left_q(client)
     goal[5] += 0.5
@@ -124,8 +128,7 @@ def test_trajectory_is_executed(system):
 
 def test_over_limit_jump_triggers_protective_stop_until_unlocked(system):
     client, _ = system
-    pub = client.node.create_publisher(Float64MultiArray, COMMANDS, 10)
-    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, "command subscriber")
+    pub = connected(client, Float64MultiArray, COMMANDS)
     settle(client)
     q = left_q(client)
     jump = q.copy()
