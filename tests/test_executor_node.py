@@ -41,7 +41,10 @@ def executor():
     c.js_pub = c.node.create_publisher(JointState, "/joint_states", SENSOR_QOS)
     c.stop_pubs = {a: c.node.create_publisher(Bool, f"/{a}/protective_stop", LATCHED)
                    for a in ur5e.ARMS}
-    c.spin_until(lambda: c.grasp_pub.get_subscription_count() > 0, 60, "executor up")
+    pubs = [c.grasp_pub, c.depth_pub, c.info_pub, c.js_pub, *c.stop_pubs.values()]
+    c.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 60,
+                 "the executor subscribed to every input")
+    c.spin_for(1.0)  # discovery is not symmetric: let the executor's readers match us too
     c.n = 0
     yield c
     c.close()

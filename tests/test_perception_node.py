@@ -86,7 +86,10 @@ def perception():
     c.overlays = c.collect(Image, "/crog/overlay", RELIABLE_QOS)
     c.instr = c.node.create_publisher(String, "/instruction", RELIABLE_QOS)
     c.camera = Camera(c)
-    c.spin_until(lambda: c.instr.get_subscription_count() > 0, 120, "perception up")
+    pubs = [c.instr, c.camera.rgb, c.camera.depth, c.camera.info]
+    c.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 120,
+                 "perception subscribed to every input")
+    c.spin_for(1.0)  # discovery is not symmetric: let the node's readers match us too
     c.log = lambda: procs.log(node)
     yield c
     c.close()
