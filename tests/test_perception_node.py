@@ -78,7 +78,10 @@ class Camera:
 @pytest.fixture(scope="module")
 def perception():
     procs = RosProcesses()
-    node = procs.start([f"{sys.prefix}/bin/perception"])
+    # frames published here can wait behind this process's own rendering and predictions on a
+    # 2-core machine; the stale-frame case below uses a stamp decades old
+    node = procs.start([f"{sys.prefix}/bin/perception", "--ros-args", "-p",
+                        "max_frame_age:=10.0"])
     c = RosClient(procs.domain_id)
     c.status = c.collect(TaskStatus, "/crog/status", EVENT_QOS)
     c.grasps = c.collect(ReferringGrasp, "/crog/grasps", EVENT_QOS)
