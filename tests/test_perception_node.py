@@ -171,7 +171,7 @@ def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
     # always part of what it segments, but so are other objects. Raise these with the model.
     assert min(ious) > 0.03 and np.mean(ious) >= 0.1, ious
     assert sum(on_target) >= 1, on_target
-    assert len(c.overlays) >= 3
+    c.spin_until(lambda: len(c.overlays) >= 3, 10, "one overlay per answer")
 
 
 def test_over_long_instruction_is_truncated_not_refused(perception):
