@@ -35,6 +35,29 @@ def in_container(obj_msg, arm: str, cell: dict) -> bool:
     return abs(p.x - cx) < ix / 2 and abs(p.y - cy) < iy / 2 and cz < p.z < cz + h
 
 
+def _ask(c, obj, seg, category, request_id, depth_msgs, status, mask_pub, grasp_pub, timeout):
+    depth_msgs.clear()
+    c.spin_until(lambda: depth_msgs, 30, "a fresh depth frame")
+    frame = depth_msgs[-1]
+    with World() as projector:  # the same camera model, used only to project the geometry
+        rects = annotate(obj, projector, depth_from_msg(frame), seg)
+        centre = projector.project(obj.position)
+    assert len(rects) > 0, "the annotator found no grasp on the target"
+    rects = rects[np.argsort(np.linalg.norm(rects[:, :2] - centre, axis=1))]  # middle first
+    mask_pub.publish(image_msg((seg == obj.uid).astype(np.uint8) * 255, "mono8", frame.header))
+    c.spin_for(0.2)
+    req = ReferringGrasp(header=frame.header, request_id=request_id,
+                         instruction=f"pick the {category}")
+    req.grasps = [Grasp(x=r[0], y=r[1], width=r[2], height=r[3], angle=r[4], quality=1.0)
+                  for r in rects[:5]]
+    grasp_pub.publish(req)
+
+    def terminal():
+        return next((s for s in status if s.request_id == request_id
+                     and s.phase in (TaskStatus.SUCCEEDED, TaskStatus.FAILED)), None)
+    return c.spin_until(terminal, timeout, "the pick-and-place to finish")
+
+
 def ground_truth_pick(c, seed: int, category: str, request_id: str, timeout: float = 240):
     """Run one pick; returns (terminal status, all statuses of it, target uid, objects after)."""
     reset = c.call(ResetScene, "/sim/reset_scene",
@@ -56,26 +79,14 @@ def ground_truth_pick(c, seed: int, category: str, request_id: str, timeout: flo
     seg = np.frombuffer(bytes(gt.segmentation.data), np.int32).reshape(
         gt.segmentation.height, gt.segmentation.width)
     obj = scene_object(next(o for o in gt.objects if o.uid == target.uid))
-    depth_msgs.clear()
-    c.spin_until(lambda: depth_msgs, 30, "a fresh depth frame")
-    frame = depth_msgs[-1]  # the executor, subscribed by now, buffers this frame too
-    with World() as projector:  # the same camera model, used only to project the geometry
-        rects = annotate(obj, projector, depth_from_msg(frame), seg)
-        centre = projector.project(obj.position)
-    assert len(rects) > 0, "the annotator found no grasp on the target"
-    rects = rects[np.argsort(np.linalg.norm(rects[:, :2] - centre, axis=1))]  # middle first
-    mask_pub.publish(image_msg((seg == obj.uid).astype(np.uint8) * 255, "mono8", frame.header))
-    c.spin_for(0.2)
-    req = ReferringGrasp(header=frame.header, request_id=request_id,
-                         instruction=f"pick the {category}")
-    req.grasps = [Grasp(x=r[0], y=r[1], width=r[2], height=r[3], angle=r[4], quality=1.0)
-                  for r in rects[:5]]
-    grasp_pub.publish(req)
-
-    def terminal():
-        return next((s for s in status if s.request_id == request_id
-                     and s.phase in (TaskStatus.SUCCEEDED, TaskStatus.FAILED)), None)
-    final = c.spin_until(terminal, timeout, "the pick-and-place to finish")
+    # A node that is slow to start may not have buffered the first frame we pick; that failure
+    # moves nothing, so ask again with a newer frame (at most three times).
+    for attempt in range(3):
+        rid = request_id if attempt == 0 else f"{request_id}-retry{attempt}"
+        final = _ask(c, obj, seg, category, rid, depth_msgs, status, mask_pub, grasp_pub, timeout)
+        if not final.reason.startswith("depth: no depth frame"):
+            break
+    request_id = rid
     c.spin_for(1.0)  # let the object drop and settle
     after = c.call(GetObjectPoses, "/sim/get_object_poses", GetObjectPoses.Request())
     mine = [s for s in status if s.request_id == request_id]
