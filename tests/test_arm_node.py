@@ -14,6 +14,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from crog_msgs.srv import GetObjectPoses, ResetScene
+from crog_ros.nodes.common import COMMAND_QOS
 from crog_ros.robot import ur5e
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -124,6 +125,25 @@ def test_trajectory_is_executed(system):
                                         time_from_start=Duration(sec=1))]
     pub.publish(traj)
     client.spin_until(lambda: abs(left_q(client)[5] - goal[5]) < 2e-3, 30, "trajectory done")
+
+
+def test_a_burst_of_setpoints_arrives_whole_and_in_order(system):
+    """A late 500 Hz stream catching up sends hundreds of setpoints at once. Every one must reach
+    the arm in order: one lost or reordered sample is a jump, and a jump is a protective stop
+    (seen with keep-last QoS and with a reentrant callback group before)."""
+    client, _ = system
+    pub = client.node.create_publisher(Float64MultiArray, COMMANDS, COMMAND_QOS)
+    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, f"subscriber of {COMMANDS}")
+    settle(client)
+    start = left_q(client)
+    n, step = 800, 0.0004  # rad per setpoint: 0.05 rad/s at 125 Hz, far inside every limit
+    for k in range(1, n + 1):
+        q = start.copy()
+        q[0] += k * step
+        pub.publish(Float64MultiArray(data=list(q)))
+    goal = start[0] + n * step
+    client.spin_until(lambda: abs(left_q(client)[0] - goal) < 2e-3, 60, "end of the burst")
+    assert not (client.stops and client.stops[-1].data), "the burst tripped a protective stop"
 
 
 def test_over_limit_jump_triggers_protective_stop_until_unlocked(system):

@@ -147,6 +147,26 @@ def test_layout_and_card(dataset):
     assert len(scenes) <= 4  # every scene belongs to exactly one split
 
 
+def test_loader_semantic_map(dataset, monkeypatch):
+    ds = ocid.OCIDVLGDataset(dataset, "train", with_semantic=True)
+    cls = ocid.load_class_dict(dataset)
+    s = ds[0]
+    sem = s["semantic"]
+    cat = int(cls.instance_to_class[cls.subnames[s["target"]]])
+    assert s["target_class"] == cat
+    assert np.all(sem[s["mask"]] == cat)  # the referred object carries its category
+    seq, im = ds.items[0]["image_filename"].split(",")
+    seg = ocid.read_image(dataset / seq / ocid.MASK_DIR / im, cv2.IMREAD_UNCHANGED)
+    assert np.all(sem[seg == 0] == 0)
+    assert not np.any(sem[seg > 0] == ocid.IGNORE_CLASS)  # scenes.json names every object
+    assert len(np.unique(sem[seg > 0])) >= 2
+    # without scenes.json only the referred objects of the split are known
+    monkeypatch.setattr(ocid, "SCENES_FILE", "absent.json")
+    sem2 = ocid.OCIDVLGDataset(dataset, "train", with_semantic=True)[0]["semantic"]
+    assert np.all(sem2[s["mask"]] == cat)
+    assert np.all((sem2 == sem) | (sem2 == ocid.IGNORE_CLASS))
+
+
 def test_loader_sample(dataset):
     ds = ocid.OCIDVLGDataset(dataset, "train")
     assert len(ds) > 0

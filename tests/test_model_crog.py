@@ -167,3 +167,26 @@ def test_shared_image_index_equals_duplicated_images():
         b = m(img[:1].expand(2, -1, -1, -1), tok)
     for k in a:
         assert torch.allclose(a[k], b[k], atol=1e-5)
+
+
+def test_auxiliary_category_heads_and_loss():
+    cfg = get_preset("crog-tiny", aux_weight=0.5, aux_classes=4)
+    m = CROG(cfg).train()
+    img, tok = _batch(cfg)
+    out = m(img, tok)
+    g = cfg.input_size // 8
+    assert out["aux_sem"].shape == (2, 4, g, g) and out["aux_txt"].shape == (2, 4)
+    tg = _targets(cfg)
+    base, _ = m.loss(out, tg)  # no category labels given: no auxiliary term
+    sem = torch.randint(0, 4, (2, g, g))
+    sem[:, :2] = 255  # ignored pixels (letterbox padding, unknown objects)
+    tg.update(semantic=sem, target_class=torch.tensor([2, 255]))
+    total, parts = m.loss(out, tg)
+    ref = F.cross_entropy(out["aux_sem"].detach(), sem, ignore_index=255) + \
+        F.cross_entropy(out["aux_txt"][:1].detach(), torch.tensor([2]))
+    assert parts["aux"] == pytest.approx(float(ref), rel=1e-5)
+    assert float(total) == pytest.approx(float(base) + 0.5 * float(ref), rel=1e-5)
+    tg.update(semantic=torch.full((2, g, g), 255), target_class=torch.tensor([255, 255]))
+    assert m.loss(out, tg)[1]["aux"] == 0.0
+    assert set(m.eval()(img, tok)) == {"mask", "qua", "sin", "cos", "wid"}  # training only
+    assert CROG(get_preset("crog-tiny", aux_weight=0.5)).aux is None  # not sized yet

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from crog_ros.cli import main
+from crog_ros.model.checkpoint import load_checkpoint
 from crog_ros.model.fake import write_fake_ocid
 from crog_ros.model.train import lr_factor
 
@@ -40,6 +41,23 @@ def test_resume_continues(trained):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["epochs_done"] == 3
     assert len((out / "log.csv").read_text().strip().splitlines()) == 4
+
+
+def test_warm_start_adds_auxiliary_heads_sized_from_the_data(trained, capsys):
+    tmp, data, out = trained
+    run = tmp / "warm"
+    capsys.readouterr()
+    rc = main(["train", "--data", str(data), "--preset", "crog-tiny", "--epochs", "1",
+               "--batch-size", "4", "--out", str(run), "--val-samples", "4", "--no-progress",
+               "--device", "cpu", "--init", str(out / "best.pt"), "--aux-weight", "0.5"])
+    assert rc == 0
+    assert "new tensors: auxiliary heads" in capsys.readouterr().err
+    ck = load_checkpoint(run / "last.pt")
+    assert ck["config"]["aux_classes"] == 3  # background, box, unknown in the fake dictionary
+    assert ck["state_dict"]["aux.txt.weight"].shape[0] == 3
+    start = load_checkpoint(out / "best.pt")["state_dict"]
+    assert all(k in ck["state_dict"] for k in start)
+    assert load_checkpoint(run / "last.pt")["metrics"]["epoch"] == 1
 
 
 def test_evaluate_json_and_markdown(trained, capsys):

@@ -5,7 +5,13 @@ import numpy as np
 import pytest
 
 from crog_ros.robot import ur5e
-from crog_ros.robot.trajectory import JointLimits, TrajectoryError, check_stream, plan_segment
+from crog_ros.robot.trajectory import (
+    JointLimits,
+    StreamTiming,
+    TrajectoryError,
+    check_stream,
+    plan_segment,
+)
 
 
 @pytest.mark.parametrize("rate", [125.0, 500.0])
@@ -72,3 +78,18 @@ def test_zero_length_segment():
     seg = plan_segment(ur5e.HOME, ur5e.HOME)
     assert len(seg.times) == 2 and seg.duration == 0.0
     np.testing.assert_array_equal(seg.positions, [ur5e.HOME, ur5e.HOME])
+
+
+def test_stream_timing_reports_lateness_and_wall_intervals():
+    timing = StreamTiming(500.0)
+    assert timing.summary() == {}
+    # five setpoints due every 2 ms; the fourth leaves 3 ms late, the others on time
+    for k, extra in enumerate([0.0, 0.0, 0.0, 0.003, 0.0]):
+        due = 10.0 + 0.002 * k
+        timing.record(due, due + extra, 100.0 + 0.002 * k + extra)
+    s = timing.summary()
+    assert s["setpoints"] == 5 and s["rate_hz"] == 500.0
+    assert s["late_ms"]["max"] == pytest.approx(3.0) and s["late_ms"]["p50"] == pytest.approx(0.0)
+    assert s["late_ms"]["mean"] == pytest.approx(0.6)
+    assert s["wall_interval_ms"]["max"] == pytest.approx(5.0)  # 2 ms + the 3 ms delay
+    assert s["wall_interval_ms"]["p50"] == pytest.approx(2.0)

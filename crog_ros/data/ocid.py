@@ -8,6 +8,7 @@ Layout under a root:
                                              question_index, answer, target, box [x,y,w,h],
                                              grasps [[[x,y] x4] ...], program, (family)}]}
     OCID_sub_class_dict.py                   cnames, subnames, instance_to_class
+    scenes.json                              (generated sets only) every object of every scene
 The loader reads a generated root and a real OCID-VLG root alike.
 """
 from __future__ import annotations
@@ -24,6 +25,8 @@ from crog_ros.grasp import corners_to_rects, draw_grasp_maps, rects_to_ocid_rows
 
 RGB_DIR, DEPTH_DIR, MASK_DIR = "rgb", "depth", "seg_mask_instances_combi"
 CLASS_DICT = "OCID_sub_class_dict.py"
+SCENES_FILE = "scenes.json"
+IGNORE_CLASS = 255  # "semantic" value of an object whose category is not known
 SPLITS = ("train", "val", "test")
 VERSIONS = ("multiple", "unique")
 ITEM_KEYS = ("image_filename", "question", "question_index", "answer", "target", "box", "grasps")
@@ -116,10 +119,16 @@ class OCIDVLGDataset(Dataset):
     """OCID-VLG samples (docs/interfaces.md) of one split and version.
 
     Item n is the n-th expression by `question_index` (sent_id), as in the reference loader.
+
+    ``with_semantic`` adds ``semantic``, the scene's category-id map (uint8: 0 background, the
+    class dictionary's ``cnames`` ids, ``IGNORE_CLASS`` where an object's category is unknown),
+    and ``target_class``. Object labels come from ``scenes.json`` when the root has one (every
+    object), otherwise from the split's expressions (only referred objects are known).
     """
 
     def __init__(self, root: str | Path, split: str, version: str = "multiple",
-                 with_grasp_masks: bool = True, with_depth: bool = True):
+                 with_grasp_masks: bool = True, with_depth: bool = True,
+                 with_semantic: bool = False):
         if split not in SPLITS:
             raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
         self.root = Path(root)
@@ -128,6 +137,39 @@ class OCIDVLGDataset(Dataset):
         self.class_dict = load_class_dict(self.root)
         self.items = sorted(load_expressions(self.root, version, split),
                             key=lambda d: d["question_index"])
+        self.with_semantic = with_semantic
+        self._object_labels = self._read_object_labels() if with_semantic else {}
+
+    def _read_object_labels(self) -> dict[str, dict[int, str]]:
+        """scene id "<seq>,<im>" -> {instance id: instance label}."""
+        labels: dict[str, dict[int, str]] = {}
+        for item in self.items:
+            labels.setdefault(item["image_filename"], {})[int(item["answer"])] = item["target"]
+        path = self.root / SCENES_FILE
+        if path.is_file():
+            try:
+                for scene in json.loads(path.read_text()):
+                    key = f"{scene['seq']},{scene['image']}"
+                    if key in labels:
+                        labels[key].update({int(o["uid"]): o["label"] for o in scene["objects"]})
+            except (ValueError, KeyError, TypeError) as err:
+                raise ValueError(f"{path}: not a scenes file ({err})") from err
+        return labels
+
+    def class_of(self, label: str) -> int:
+        """Category id (``cnames``) of an instance label, ``IGNORE_CLASS`` if unknown."""
+        to_class = getattr(self.class_dict, "instance_to_class", None) or {}
+        sub = self.class_dict.subnames.get(label)
+        return int(to_class.get(sub, IGNORE_CLASS)) if sub is not None else IGNORE_CLASS
+
+    def semantic_map(self, scene_id: str, seg: np.ndarray) -> np.ndarray:
+        """Instance map -> category-id map (uint8)."""
+        lut = np.full(int(seg.max()) + 1, IGNORE_CLASS, np.uint8)
+        lut[0] = 0
+        for uid, label in self._object_labels.get(scene_id, {}).items():
+            if 0 < uid < len(lut):
+                lut[uid] = self.class_of(label)
+        return lut[seg]
 
     def __len__(self) -> int:
         return len(self.items)
@@ -162,6 +204,9 @@ class OCIDVLGDataset(Dataset):
             "grasps": corners.astype(np.float32),
             "grasp_rects": rects_to_ocid_rows(rects, target_idx).astype(np.float32),
         }
+        if self.with_semantic:
+            sample["semantic"] = self.semantic_map(item["image_filename"], seg)
+            sample["target_class"] = self.class_of(item["target"])
         if self.with_depth:
             depth = read_image(base / DEPTH_DIR / im, cv2.IMREAD_UNCHANGED)
             sample["depth"] = depth.astype(np.float32) / np.float32(1000.0)

@@ -140,17 +140,19 @@ class DemoClient(Node):
         self._info: list[tuple[float, float]] = []  # (wall, stamp) of recent camera_info
         self._last_color: Image | None = None
         self.recorder: FrameRecorder | None = None
-        group = ReentrantCallbackGroup()
+        # events in arrival order (a reentrant group may reorder a request's statuses); the
+        # service clients wait for answers, so they stay reentrant
+        events, group = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
         self.create_subscription(TaskStatus, "/crog/status", self._on_status, EVENT_QOS,
-                                 callback_group=group)
+                                 callback_group=events)
         self.create_subscription(ReferringGrasp, "/crog/grasps", self._on_grasps, EVENT_QOS,
-                                 callback_group=group)
+                                 callback_group=events)
         self.create_subscription(Image, "/crog/mask", self._on_mask, RELIABLE_QOS,
-                                 callback_group=group)
+                                 callback_group=events)
         self.create_subscription(Image, "/crog/overlay", self._on_overlay, RELIABLE_QOS,
-                                 callback_group=group)
+                                 callback_group=events)
         self.create_subscription(CameraInfo, "/camera/color/camera_info", self._on_info,
-                                 SENSOR_QOS, callback_group=group)
+                                 SENSOR_QOS, callback_group=events)
         # One colour callback at a time: the frame recorder is not locked.
         self.create_subscription(Image, "/camera/color/image_raw", self._on_color, SENSOR_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())

@@ -136,9 +136,14 @@ def model_from_checkpoint(ckpt_or_path, map_location="cpu", expect_preset: str |
     return model.eval(), cfg, ckpt
 
 
-def load_weights_strict(model: torch.nn.Module, state: dict, source: str = "checkpoint") -> None:
+def load_weights_strict(model: torch.nn.Module, state: dict, source: str = "checkpoint",
+                        new_ok: tuple[str, ...] = ()) -> list[str]:
+    """Load every weight, shapes exact. Model keys starting with a prefix in ``new_ok`` may be
+    absent from the file (a warm start into a network with new heads): they keep their
+    initialisation and are returned."""
     own = model.state_dict()
-    missing = [k for k in own if k not in state]
+    new = [k for k in own if k not in state and k.startswith(new_ok or ("\0",))]
+    missing = [k for k in own if k not in state and k not in new]
     unexpected = [k for k in state if k not in own]
     mismatched = [f"{k}: file {list(state[k].shape)} vs model {list(own[k].shape)}"
                   for k in own if k in state and tuple(state[k].shape) != tuple(own[k].shape)]
@@ -152,4 +157,6 @@ def load_weights_strict(model: torch.nn.Module, state: dict, source: str = "chec
             parts.append(f"{len(unexpected)} unexpected keys (e.g. {unexpected[:3]})")
         raise CheckpointError(f"{source} does not match the network: " + "; ".join(parts))
     cast = {k: (v.to(own[k].dtype) if v.is_floating_point() else v) for k, v in state.items()}
+    cast.update({k: own[k] for k in new})
     model.load_state_dict(cast, strict=True)
+    return new

@@ -19,6 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from crog_ros.data.ocid import IGNORE_CLASS
+
 from .clip import CLIP
 from .presets import CROGConfig
 
@@ -214,14 +216,19 @@ class MultiTaskProjector(nn.Module):
             )
         self.txt = nn.Linear(word_dim, d2 * kernel_size * kernel_size + 1)
 
+    def project_skips(self, s8: torch.Tensor, s4: torch.Tensor):
+        """1x1 projections of the backbone skips: run per image, before expressions share it."""
+        return self.skip8(s8), self.skip4(s4)
+
     def visual(self, x: torch.Tensor, skips=None) -> torch.Tensor:
+        """``skips``: the output of :meth:`project_skips` (one row per expression)."""
         if not self.use_skip:
             return self.vis(x)
-        s8, s4 = skips
-        x = F.interpolate(x, size=s8.shape[-2:], mode="bilinear", align_corners=False)
-        x = self.up1(torch.cat([x, self.skip8(s8)], 1))
-        x = F.interpolate(x, size=s4.shape[-2:], mode="bilinear", align_corners=False)
-        x = self.up2(torch.cat([x, self.skip4(s4)], 1))
+        p8, p4 = skips
+        x = F.interpolate(x, size=p8.shape[-2:], mode="bilinear", align_corners=False)
+        x = self.up1(torch.cat([x, p8], 1))
+        x = F.interpolate(x, size=p4.shape[-2:], mode="bilinear", align_corners=False)
+        x = self.up2(torch.cat([x, p4], 1))
         return self.out(x)
 
     def forward(self, x: torch.Tensor, state: torch.Tensor, skips=None) -> torch.Tensor:
@@ -229,10 +236,13 @@ class MultiTaskProjector(nn.Module):
         b, _, h, w = x.shape
         c, n, k = self.in_dim, self.n_maps, self.kernel_size
         params = self.txt(state)
-        weight = params[:, :-1].reshape(b, 1, c, k, k).expand(b, n, c, k, k).reshape(b * n, c, k, k)
-        bias = params[:, -1:].expand(b, n).reshape(b * n)
-        out = F.conv2d(x.reshape(1, b * n * c, h, w), weight, bias, padding=k // 2, groups=b * n)
-        return out.reshape(b, n, h, w)
+        weight = params[:, :-1].reshape(b, 1, c, k, k)
+        bias = params[:, -1:]
+        # one kernel per expression applied to its n feature groups: a plain convolution per
+        # sample (the n groups as its batch) is ~2x faster on CPU than one grouped convolution
+        x = x.reshape(b, n, c, h, w)
+        out = [F.conv2d(x[i], weight[i], bias[i], padding=k // 2) for i in range(b)]
+        return torch.cat(out, 1).transpose(0, 1)
 
 
 class CROG(nn.Module):
@@ -270,6 +280,13 @@ class CROG(nn.Module):
         if cfg.kernel_init_std is not None:
             nn.init.normal_(self.proj.txt.weight, std=cfg.kernel_init_std)
             nn.init.zeros_(self.proj.txt.bias)
+        self.aux = None
+        if cfg.aux_weight > 0 and cfg.aux_classes >= 2:  # aux_classes 0: not sized from data yet
+            self.aux = nn.ModuleDict({
+                "sem8": nn.Conv2d(cfg.fpn_in[0], cfg.aux_classes, 1),
+                "sem16": nn.Conv2d(cfg.fpn_in[1], cfg.aux_classes, 1),
+                "txt": nn.Linear(cfg.embed_dim, cfg.aux_classes),
+            })
 
     def forward(self, image: torch.Tensor, tokens: torch.Tensor,
                 image_index: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -278,14 +295,27 @@ class CROG(nn.Module):
         pad_mask = tokens == 0
         use_skip = self.proj.use_skip
         feats = self.backbone.encode_image(image, return_stride4=use_skip)
+        skips = self.proj.project_skips(feats[0], feats[3]) if use_skip else None
+        aux_sem = None
+        if self.aux is not None and self.training:  # per image, before expressions share it
+            aux_sem = self.aux["sem8"](feats[0]) + F.interpolate(
+                self.aux["sem16"](feats[1]), size=feats[0].shape[-2:], mode="bilinear",
+                align_corners=False)
+        feats = feats[:3]
         if image_index is not None:
             feats = tuple(f.index_select(0, image_index) for f in feats)
+            if skips is not None:
+                skips = tuple(f.index_select(0, image_index) for f in skips)
         words, state = self.backbone.encode_text(tokens)
-        fq = self.neck(feats[:3], state)
+        fq = self.neck(feats, state)
         if self.decoder is not None:
             fq = self.decoder(fq, words, pad_mask)
-        out = self.proj(fq, state, (feats[0], feats[3]) if use_skip else None)
-        return {name: out[:, i : i + 1] for i, name in enumerate(self.map_names)}
+        out = self.proj(fq, state, skips)
+        outputs = {name: out[:, i : i + 1] for i, name in enumerate(self.map_names)}
+        if aux_sem is not None:
+            outputs["aux_sem"] = aux_sem
+            outputs["aux_txt"] = self.aux["txt"](state)
+        return outputs
 
     # ----------------------------------------------------------------------------------------
     def loss(self, outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]):
@@ -330,7 +360,21 @@ class CROG(nn.Module):
                     err = F.smooth_l1_loss(pred, tgt(name).float(), reduction="none")
                     parts[name] = (err * weight).sum() / wsum
                 total = total + float(cfg.loss_weights.get(name, 1.0)) * parts[name]
+        if "aux_sem" in outputs and "semantic" in targets:
+            parts["aux"] = self.aux_loss(outputs, targets)
+            total = total + cfg.aux_weight * parts["aux"]
         return total, {k: float(v.detach()) for k, v in parts.items()}
+
+    @staticmethod
+    def aux_loss(outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]):
+        """Pixel-category CE (per image) + referred-category CE (per expression); unknown
+        categories (``IGNORE_CLASS``) are ignored, and a batch without any known one adds 0."""
+        total = outputs["aux_sem"].new_zeros(())
+        for logits, labels in ((outputs["aux_sem"].float(), targets["semantic"].long()),
+                               (outputs["aux_txt"].float(), targets["target_class"].long())):
+            if bool((labels != IGNORE_CLASS).any()):
+                total = total + F.cross_entropy(logits, labels, ignore_index=IGNORE_CLASS)
+        return total
 
     def activate(self, outputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         """Raw outputs -> mask probability, qua/wid in [0,1] (clamp, or sigmoid with

@@ -58,6 +58,15 @@ class CROGConfig:
     # from random initialisation.
     mask_dice_weight: float = 0.0
     grasp_fg_weight: float = 0.0
+    # crog-cpu addition (0 = the paper): auxiliary category supervision standing in for CLIP's
+    # pretraining when training from random initialisation. A 1x1 head on the stride-8 and
+    # stride-16 image stages predicts every pixel's object category (all objects of the scene,
+    # not only the referred one), and a linear head on the sentence feature predicts the referred
+    # object's category; both cross-entropies, times aux_weight, join the loss. The heads are
+    # used only in training. aux_classes = category ids incl. background; 0 = sized from the
+    # dataset's class dictionary by `crog train` (a network built before that has no aux heads).
+    aux_weight: float = 0.0
+    aux_classes: int = 0
     # std of the text->kernel Linear's initial weights (None = PyTorch default, as CRIS); a small
     # value starts every output map near 0 when training from random initialisation
     kernel_init_std: float | None = None
@@ -168,6 +177,7 @@ PRESETS: dict[str, dict] = {
         batch_size=6,
         per_image=3,
         grad_clip=5.0,
+        aux_weight=0.5,
     ),
     # unit tests only
     "crog-tiny": dict(

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import logging
 import math
@@ -58,8 +59,8 @@ def open_split(data, split: str, version: str, cfg: CROGConfig, keep_eval: bool 
 
     root = Path(data).resolve()
     try:
-        base = OCIDVLGDataset(str(root), split, version, with_depth=False)
-    except TypeError:  # a loader without the flag
+        base = OCIDVLGDataset(str(root), split, version, with_depth=False, with_semantic=True)
+    except TypeError:  # a loader without the flags
         base = OCIDVLGDataset(str(root), split, version)
     n = len(base)
     indices = None
@@ -83,6 +84,25 @@ def open_split(data, split: str, version: str, cfg: CROGConfig, keep_eval: bool 
                           cache_file=cache_file, cache_key=cache_key, indices=indices,
                           progress=progress)
     return (ds, base) if return_base else ds
+
+
+def fit_aux_classes(cfg: CROGConfig, data, train_ds: CROGTrainDataset) -> CROGConfig:
+    """Size the auxiliary category heads from the dataset's class dictionary (aux_classes 0),
+    or check that a fixed size holds every category id of the training data."""
+    if cfg.aux_weight <= 0:
+        return cfg
+    from crog_ros.data.ocid import IGNORE_CLASS, load_class_dict
+
+    n = cfg.aux_classes or len(load_class_dict(data).cnames)
+    ids = np.concatenate([train_ds.semantic.reshape(-1), train_ds.target_class])
+    ids = ids[ids != IGNORE_CLASS]
+    if ids.size == 0:
+        log.warning("aux_weight > 0 but the training data has no object categories: the "
+                    "auxiliary loss adds nothing")
+    elif int(ids.max()) >= n:
+        raise ValueError(f"category id {int(ids.max())} in the training data does not fit "
+                         f"aux_classes={n}")
+    return dataclasses.replace(cfg, aux_classes=int(n)).validate()
 
 
 def data_recipe(data) -> dict:
@@ -180,7 +200,8 @@ def plot_curves(csv_path: Path, png_path: Path) -> None:
         return [float(r[k]) if r.get(k) not in (None, "") else np.nan for r in rows]
 
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
-    for k in ("loss", "loss_mask", "loss_dice", "loss_qua", "loss_sin", "loss_cos", "loss_wid"):
+    for k in ("loss", "loss_mask", "loss_dice", "loss_qua", "loss_sin", "loss_cos", "loss_wid",
+              "loss_aux"):
         if k in rows[0]:
             ax[0].plot(ep, col(k), marker=".", label=k)
     ax[0].set_xlabel("epoch")
@@ -206,7 +227,8 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
           time_budget_min: float | None = None, workers: int = 0, device: str = "cpu",
           clip_weights: str | None = None, warmup_steps: int = 0, augment: bool = True,
           data_info: dict | None = None, max_steps: int | None = None, progress: bool = True,
-          export: str | None = None, threads: int | None = None) -> dict:
+          export: str | None = None, threads: int | None = None, init: str | None = None,
+          ) -> dict:
     """Train; returns the final summary dict. ``batch_size`` is the TOTAL batch over processes."""
     t_start = time.time()
     D = Dist(device)
@@ -223,6 +245,9 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     if per_rank < 2:
         raise ValueError("need at least 2 samples per process (BatchNorm)")
 
+    if cfg.aux_weight > 0 and cfg.aux_classes < 2:
+        raise ValueError("aux_weight > 0 needs aux_classes sized from the data "
+                         "(fit_aux_classes) or set explicitly")
     torch.manual_seed(seed)  # identical initial weights on every rank
     model = CROG(cfg)
     clip_report = None
@@ -237,6 +262,12 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             print(clip_report.summary(), file=sys.stderr)
         if clip_report.mismatched or clip_report.unexpected:
             raise ValueError("CLIP weights do not fit the preset:\n" + clip_report.summary())
+    if init and not resume:
+        ck = load_checkpoint(init, map_location="cpu", expect_preset=cfg.name)
+        new = load_weights_strict(model, ck["state_dict"], source=str(init), new_ok=("aux.",))
+        if D.main:
+            print(f"initialised from {init}" + (f" ({len(new)} new tensors: auxiliary heads)"
+                                                if new else ""), file=sys.stderr)
     seed_everything(seed + D.rank)
     model.to(D.device)
     use_amp = D.device.type == "cuda"
@@ -288,8 +319,8 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
 
     csv_path = out / "log.csv"
     fields = ["epoch", "steps", "lr", "loss", "loss_mask", "loss_dice", "loss_qua", "loss_sin",
-              "loss_cos", "loss_wid", "val_miou", "val_pr50", "val_pr70", "val_pr90", "val_j_at_1",
-              "val_j_at_any", "epoch_s", "samples_per_s", "elapsed_min"]
+              "loss_cos", "loss_wid", "loss_aux", "val_miou", "val_pr50", "val_pr70", "val_pr90",
+              "val_j_at_1", "val_j_at_any", "epoch_s", "samples_per_s", "elapsed_min"]
     if D.main and not (resume and csv_path.is_file()):
         with open(csv_path, "w", newline="") as fh:
             csv.DictWriter(fh, fieldnames=fields).writeheader()
@@ -337,6 +368,8 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             img = normalize_batch(img.to(D.device, non_blocking=True))
             toks = batch["tokens"].to(D.device, non_blocking=True)
             tg = dequantize_targets(batch["targets"].to(D.device, non_blocking=True))
+            tg["semantic"] = batch["semantic"].to(D.device, non_blocking=True)
+            tg["target_class"] = batch["target_class"].to(D.device, non_blocking=True)
             with torch.autocast(D.device.type, enabled=use_amp):
                 outputs = net(img, toks, batch["image_index"].to(D.device))
             loss, parts = model.loss(outputs, tg)
@@ -482,6 +515,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="linear LR warm-up steps (default 0 for CLIP init, 200 for random init)")
     p.add_argument("--out", required=True, help="run folder (checkpoints, log.csv, curves.png)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--init", default=None, metavar="CKPT",
+                   help="start from this checkpoint's weights (same preset; new auxiliary heads "
+                        "keep their initialisation), with a fresh optimizer and schedule")
     p.add_argument("--resume", nargs="?", const="auto", default=None,
                    help="resume from RUN/last.pt (or the given checkpoint)")
     p.add_argument("--time-budget-min", type=float, default=None)
@@ -495,6 +531,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-augment", action="store_true", help="no colour jitter")
     p.add_argument("--per-image", type=int, default=None,
                    help="expressions of one image per batch (crog-cpu: 2; 1 = random batches)")
+    p.add_argument("--aux-weight", type=float, default=None,
+                   help="weight of the auxiliary category losses (0 = off; default: preset)")
     p.add_argument("--train-samples", type=int, default=None, help="use a subset of train")
     p.add_argument("--val-samples", type=int, default=300,
                    help="validation subset size (evenly spaced; 0 = no validation)")
@@ -524,6 +562,8 @@ def run(args) -> int:
         overrides["use_grasp"] = False
     if args.per_image is not None:
         overrides["per_image"] = args.per_image
+    if args.aux_weight is not None:
+        overrides["aux_weight"] = args.aux_weight
     cfg = get_preset(args.preset, **overrides)
     epochs = args.epochs if args.epochs is not None else cfg.epochs
     batch = args.batch_size if args.batch_size is not None else cfg.batch_size
@@ -550,10 +590,11 @@ def run(args) -> int:
                                     progress=rank == 0 and not args.no_progress)
         if world > 1:
             dist.barrier()
+    cfg = fit_aux_classes(cfg, args.data, train_ds)
     train(cfg, train_ds, val_ds, Path(args.out), epochs=epochs, batch_size=batch,
           seed=args.seed, resume=args.resume, time_budget_min=args.time_budget_min,
           workers=args.workers, device=args.device, clip_weights=args.clip_weights,
           warmup_steps=warm, augment=not args.no_augment, data_info=data_recipe(args.data),
           max_steps=args.max_steps, progress=not args.no_progress, export=args.export,
-          threads=args.threads)
+          threads=args.threads, init=args.init)
     return 0

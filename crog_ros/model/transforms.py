@@ -13,6 +13,8 @@ Targets (decided, documented in models/README.md):
   [4u, 4u+4) and its centre is at 4u + 1.5.
 - the image is warped with INTER_CUBIC (as CROG) and stored as uint8; normalisation happens on the
   batch tensor (:func:`normalize_batch`).
+- the optional category map of a scene (auxiliary loss, ``CROGConfig.aux_weight``) is warped with
+  INTER_NEAREST straight to the stride-8 grid; letterbox padding is ``IGNORE_CLASS``.
 
 ``CROGTrainDataset`` turns ``OCIDVLGDataset`` samples into compact uint8 arrays held in memory
 (optionally an ``.npz`` cache on disk), so the data loader costs next to nothing on 2 cores.
@@ -30,6 +32,7 @@ import numpy as np
 import torch
 
 from crog_ros import grasp as G
+from crog_ros.data.ocid import IGNORE_CLASS
 
 from .tokenizer import TOKENIZER_ID, tokenize_with_flags
 
@@ -38,7 +41,8 @@ log = logging.getLogger(__name__)
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 TARGET_NAMES = ("mask", "qua", "sin", "cos", "wid")
-CACHE_VERSION = 2
+CACHE_VERSION = 3
+SEMANTIC_STRIDE = 8  # the auxiliary category head reads the stride-8 backbone stage
 
 
 # --------------------------------------------------------------------------------------------
@@ -153,6 +157,17 @@ def preprocess_sample(sample: dict, size: int, stride: int = 4) -> dict:
     return {"image": letterbox_image(img, fwd, size), "targets": tgt, "fwd": fwd, "inv": inv}
 
 
+def semantic_grid(semantic: np.ndarray, fwd: np.ndarray, size: int,
+                  stride: int = SEMANTIC_STRIDE) -> np.ndarray:
+    """Category-id map (H, W) -> (S/stride, S/stride) uint8 sampled at the cell centres."""
+    out = size // stride
+    m = fwd.copy() / stride
+    m[:, 2] -= (stride - 1) / 2.0 / stride
+    return cv2.warpAffine(np.ascontiguousarray(semantic, np.uint8), m, (out, out),
+                          flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                          borderValue=IGNORE_CLASS)
+
+
 def dequantize_targets(t: torch.Tensor) -> dict[str, torch.Tensor]:
     """(B, 5, h, w) uint8 -> dict of (B, 1, h, w) float targets."""
     x = t.float().div_(255.0)
@@ -199,6 +214,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
 
             it = tqdm(idx, desc=f"preprocess {len(idx)} samples", unit="sample", leave=False)
         images, image_of, targets, sentences, families, scenes = [], [], [], [], [], []
+        semantic, target_class = [], []
         scene_to_img: dict = {}
         masks, shapes, rects, affines = [], [], [], []
         for i in it:
@@ -208,7 +224,10 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             if scene not in scene_to_img:
                 scene_to_img[scene] = len(images)
                 images.append(pre["image"])
+                semantic.append(semantic_grid(s["semantic"], pre["fwd"], self.size)
+                                if "semantic" in s else None)
             image_of.append(scene_to_img[scene])
+            target_class.append(int(s.get("target_class", IGNORE_CLASS)))
             targets.append(pre["targets"])
             sentences.append(str(s["sentence"]))
             families.append(str(s.get("family", "") or ""))
@@ -226,6 +245,10 @@ class CROGTrainDataset(torch.utils.data.Dataset):
         o = s_ // self.stride
         self.targets = np.stack(targets) if targets else np.zeros((0, 5, o, o), np.uint8)
         self.image_of = np.asarray(image_of, np.int64)
+        g = s_ // SEMANTIC_STRIDE
+        self.semantic = np.stack([m if m is not None else np.full((g, g), IGNORE_CLASS, np.uint8)
+                                  for m in semantic]) if semantic else np.zeros((0, g, g), np.uint8)
+        self.target_class = np.asarray(target_class, np.int64)
         self.sentences, self.families, self.scenes = sentences, families, scenes
         toks, flags = tokenize_with_flags(sentences or [""], self.word_len, warn=False)
         self.tokens = toks.numpy()[: len(sentences)]
@@ -242,6 +265,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
         path.parent.mkdir(parents=True, exist_ok=True)
         arrays = dict(key=np.array(self.key), images=self.images, targets=self.targets,
                       image_of=self.image_of, tokens=self.tokens, truncated=self.truncated,
+                      semantic=self.semantic, target_class=self.target_class,
                       source_index=self.source_index,
                       meta=np.array(json.dumps({"sentences": self.sentences,
                                                 "families": self.families,
@@ -269,6 +293,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
                 return False
             self.images, self.targets = z["images"], z["targets"]
             self.image_of, self.tokens, self.truncated = z["image_of"], z["tokens"], z["truncated"]
+            self.semantic, self.target_class = z["semantic"], z["target_class"]
             self.source_index = z["source_index"]
             meta = json.loads(str(z["meta"]))
             self.sentences, self.families = meta["sentences"], meta["families"]
@@ -296,6 +321,8 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             "image": torch.from_numpy(self.images[self.image_of[i]]),
             "tokens": torch.from_numpy(self.tokens[i]),
             "targets": torch.from_numpy(self.targets[i]),
+            "semantic": torch.from_numpy(self.semantic[self.image_of[i]]),
+            "target_class": int(self.target_class[i]),
         }
 
     def gt_mask(self, i: int) -> np.ndarray:
@@ -307,12 +334,13 @@ class CROGTrainDataset(torch.utils.data.Dataset):
         """Stack items; an image shared by several expressions is stacked once and
         ``image_index`` (B,) maps each expression to its row of ``image``."""
         order: dict[int, int] = {}
-        rows = []
+        rows, semantic = [], []
         for it in items:
             key = it.get("image_id", -1 - len(order))
             if key not in order:
                 order[key] = len(rows)
                 rows.append(it["image"])
+                semantic.append(it["semantic"])
             it_row = order[key]
             it["_row"] = it_row
         return {
@@ -321,6 +349,8 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             "image_index": torch.tensor([it.pop("_row") for it in items], dtype=torch.long),
             "tokens": torch.stack([it["tokens"] for it in items]),
             "targets": torch.stack([it["targets"] for it in items]),
+            "semantic": torch.stack(semantic),
+            "target_class": torch.tensor([it["target_class"] for it in items], dtype=torch.long),
         }
 
 

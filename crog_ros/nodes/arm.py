@@ -14,7 +14,7 @@ from concurrent.futures import Future
 
 import numpy as np
 from geometry_msgs.msg import Pose
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -89,7 +89,10 @@ class ArmNode(Node):
         self._stop = threading.Event()
         self._stopped_published = {}
 
-        group = ReentrantCallbackGroup()
+        # Commands must reach the sim thread in arrival order (a reentrant group on the
+        # multi-threaded executor reorders a burst of setpoints, which looks like a jump and
+        # trips the protective stop); services block on the sim thread, so they get their own.
+        commands, group = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.js_pub = self.create_publisher(JointState, "/joint_states", SENSOR_QOS)
         self.rgb_pub = self.create_publisher(Image, "/camera/color/image_raw", SENSOR_QOS)
@@ -100,14 +103,14 @@ class ArmNode(Node):
             self.create_subscription(Float64MultiArray,
                                      f"/{arm}/forward_position_controller/commands",
                                      lambda m, a=arm: self._on_command(a, m), COMMAND_QOS,
-                                     callback_group=group)
+                                     callback_group=commands)
             self.create_subscription(JointTrajectory,
                                      f"/{arm}/scaled_joint_trajectory_controller/joint_trajectory",
                                      lambda m, a=arm: self._on_trajectory(a, m), RELIABLE_QOS,
-                                     callback_group=group)
+                                     callback_group=commands)
             self.create_subscription(Float64, f"/{arm}/gripper/command",
                                      lambda m, a=arm: self._on_gripper(a, m), RELIABLE_QOS,
-                                     callback_group=group)
+                                     callback_group=commands)
             self.create_service(Trigger, f"/{arm}/dashboard_client/unlock_protective_stop",
                                 lambda req, res, a=arm: self._on_unlock(a, res),
                                 callback_group=group)

@@ -8,6 +8,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.qos import (
     DurabilityPolicy,
+    HistoryPolicy,
     QoSProfile,
     ReliabilityPolicy,
     qos_profile_sensor_data,
@@ -17,9 +18,11 @@ from crog_msgs.msg import TaskStatus
 
 SENSOR_QOS = qos_profile_sensor_data
 RELIABLE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-# Streamed setpoints: a burst (a late stream catching up) must not overwrite unsent samples,
-# or the arm sees a jump and stops.
-COMMAND_QOS = QoSProfile(depth=250, reliability=ReliabilityPolicy.RELIABLE)
+# Streamed setpoints: no sample may ever be dropped, or the arm sees a jump and stops. Keep-last
+# (even 250 deep) silently overwrites the oldest samples when a loaded subscriber falls behind
+# a 500 Hz stream; keep-all delivers them late instead, which the arm's jitter buffer absorbs.
+COMMAND_QOS = QoSProfile(depth=1, history=HistoryPolicy.KEEP_ALL,
+                         reliability=ReliabilityPolicy.RELIABLE)
 # Status and answers are few and must not be missed by a late subscriber within a trial.
 EVENT_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)

@@ -7,6 +7,7 @@ to `/<arm>/forward_position_controller/commands` and drives the gripper.
 """
 from __future__ import annotations
 
+import json
 import queue
 import threading
 import time
@@ -14,7 +15,7 @@ from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -42,7 +43,7 @@ from crog_ros.robot.grasp_pose import GripperGeometry
 from crog_ros.robot.kinematics import ArmKinematics
 from crog_ros.robot.pick_place import PickPlaceConfig, PlanningError, plan_retreat
 from crog_ros.robot.task import ARM_CHOICES, TaskError, plan_task
-from crog_ros.robot.trajectory import JointLimits
+from crog_ros.robot.trajectory import JointLimits, StreamTiming
 from crog_ros.sim.world import load_world_config
 from crog_ros.transforms import matrix_to_pose7, pose7_to_matrix
 
@@ -142,8 +143,9 @@ class GraspExecutorNode(Node):
         # joint states come at >= 125 Hz: their own group, so they never delay camera frames
         self.create_subscription(JointState, "/joint_states", self._on_joints, SENSOR_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())
+        # requests in arrival order (queued FIFO): never on a reentrant group
         self.create_subscription(ReferringGrasp, "/crog/grasps", self._on_request, EVENT_QOS,
-                                 callback_group=ReentrantCallbackGroup())
+                                 callback_group=MutuallyExclusiveCallbackGroup())
         for arm in self.arms:
             self.create_subscription(Bool, f"/{arm}/protective_stop",
                                      lambda m, a=arm: self._stopped.__setitem__(a, bool(m.data)),
@@ -156,6 +158,7 @@ class GraspExecutorNode(Node):
             for a in self.arms}
         self.grip_pubs = {a: self.create_publisher(Float64, f"/{a}/gripper/command", RELIABLE_QOS)
                           for a in self.arms}
+        self._timing = StreamTiming(rate)
         self._worker = threading.Thread(target=self._work, name="executor", daemon=True)
         self._worker.start()
         self.get_logger().info(f"grasp_executor ready: arms {self.arms}, arm choice {p['arm']}, "
@@ -279,7 +282,11 @@ class GraspExecutorNode(Node):
         self.get_logger().info(f"{req.request_id}: {plan.arm} arm, grasp #{task.rank}, "
                                f"{plan.duration:.1f} s, planned in {ms:.0f} ms")
         self._status(req, TaskStatus.EXECUTING, f"grasp #{task.rank}", plan.arm)
-        self._execute(req, plan)
+        self._timing = StreamTiming(float(self.params["control_rate"]))
+        try:
+            self._execute(req, plan)
+        finally:
+            self._log_timing(req)
         self._status(req, TaskStatus.SUCCEEDED, "object released over the container", plan.arm)
 
     def _execute(self, req, plan):
@@ -330,12 +337,21 @@ class GraspExecutorNode(Node):
         pub = self.cmd_pubs[arm]
         t0 = self._now()
         for t, q in zip(segment.times, segment.positions, strict=True):
-            while self._now() - t0 < t:
+            while (now := self._now()) - t0 < t:
                 if self._halt.is_set():
                     raise TaskError("arm", "executor shutting down")
                 time.sleep(0.0005)
             pub.publish(Float64MultiArray(data=[float(v) for v in q]))
+            self._timing.record(t0 + float(t), now, time.perf_counter())
             self._last_setpoint[arm] = q
+
+    def _log_timing(self, req):
+        """One line per task: how the setpoints left (bench_executor_stream reads the JSON)."""
+        t = self._timing.summary()
+        if t:
+            self.get_logger().info(f"{req.request_id}: streamed {t['setpoints']} setpoints at "
+                                   f"{t['rate_hz']:g} Hz, late p99 {t['late_ms']['p99']:.1f} ms; "
+                                   f"stream timing {json.dumps(t, separators=(',', ':'))}")
 
     def _settle(self, arm, q_goal, what):
         """Wait until the arm is at the segment's goal: streamed setpoints can arrive late (a

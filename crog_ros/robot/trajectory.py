@@ -154,3 +154,37 @@ def check_stream(positions, dt: float, limits: JointLimits | None = None,
             bound = hi[j] if values[k, j] > 0 else lo[j]
             out.append(Violation(kind, int(k), int(j), abs(float(values[k, j])), abs(float(bound))))
     return out
+
+
+class StreamTiming:
+    """Send-side timing of a setpoint stream: for every setpoint, when it was due (segment start
+    + its sample time) and when it was published, on the node clock (sim time in the demo) and
+    on the wall clock. Lateness on the node clock is how far the stream trails its schedule;
+    wall-clock intervals show the rhythm the arm actually receives."""
+
+    def __init__(self, rate_hz: float):
+        self.rate_hz = float(rate_hz)
+        self.late: list[float] = []  # s, node clock
+        self.wall: list[float] = []  # s, wall clock (perf_counter)
+
+    def record(self, due: float, sent: float, wall: float) -> None:
+        self.late.append(sent - due)
+        self.wall.append(wall)
+
+    def summary(self) -> dict:
+        """Counts and percentiles in ms (empty dict before the first setpoint)."""
+        if not self.late:
+            return {}
+        late = np.asarray(self.late) * 1e3
+        out = {"setpoints": len(late), "rate_hz": self.rate_hz,
+               "late_ms": _percentiles(late)}
+        if len(self.wall) > 1:
+            gaps = np.diff(np.asarray(self.wall)) * 1e3
+            out["wall_interval_ms"] = _percentiles(gaps)
+        return out
+
+
+def _percentiles(x: np.ndarray) -> dict:
+    return {"p50": round(float(np.percentile(x, 50)), 3),
+            "p99": round(float(np.percentile(x, 99)), 3),
+            "max": round(float(np.max(x)), 3), "mean": round(float(np.mean(x)), 3)}
