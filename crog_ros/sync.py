@@ -1,7 +1,8 @@
-"""Approximate-time pairing of colour and depth frames (message_filters is not installable here).
+"""Time-stamped frame buffers and approximate-time pairing of colour and depth frames
+(message_filters is not installable here).
 
-Frames are kept per stream in short stamp-ordered buffers; a pair is the newest colour frame with
-a depth frame within `tolerance` seconds of it.
+``FrameBuffer`` keeps the last few frames of one stream and finds the one nearest a stamp;
+``ApproxTimeSync`` pairs the newest colour frame with a depth frame within ``tolerance`` s.
 """
 from __future__ import annotations
 
@@ -17,7 +18,37 @@ class Frame:
 
 
 class NoFrameError(LookupError):
-    """No usable colour/depth pair: why, in words a user can act on."""
+    """No usable frame (or colour/depth pair): why, in words a user can act on."""
+
+
+class FrameBuffer:
+    """The last ``history`` frames of one stream."""
+
+    def __init__(self, what: str, history: int = 8):
+        if history < 1:
+            raise ValueError("frame history must be >= 1")
+        self.what = what
+        self._frames: deque[Frame] = deque(maxlen=history)
+
+    def add(self, stamp: float, data: Any) -> None:
+        self._frames.append(Frame(stamp, data))
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def frames(self) -> list[Frame]:
+        return list(self._frames)  # a copy: callbacks may append meanwhile
+
+    def nearest(self, stamp: float, tolerance: float) -> Frame:
+        """The frame nearest ``stamp``; NoFrameError if none is within ``tolerance`` s."""
+        frames = self.frames()
+        if not frames:
+            raise NoFrameError(f"no {self.what} received yet")
+        best = min(frames, key=lambda f: abs(f.stamp - stamp))
+        if abs(best.stamp - stamp) > tolerance:
+            raise NoFrameError(f"no {self.what} within {tolerance:.2f} s of t={stamp:.3f} "
+                               f"(nearest of {len(frames)} is {best.stamp:.3f})")
+        return best
 
 
 class ApproxTimeSync:
@@ -25,30 +56,31 @@ class ApproxTimeSync:
         if tolerance < 0:
             raise ValueError("sync tolerance must be >= 0")
         self.tolerance = tolerance
-        self._color: deque[Frame] = deque(maxlen=history)
-        self._depth: deque[Frame] = deque(maxlen=history)
+        self.color = FrameBuffer("colour frame", history)
+        self.depth = FrameBuffer("depth frame", history)
 
     def add_color(self, stamp: float, data: Any) -> None:
-        self._color.append(Frame(stamp, data))
+        self.color.add(stamp, data)
 
     def add_depth(self, stamp: float, data: Any) -> None:
-        self._depth.append(Frame(stamp, data))
+        self.depth.add(stamp, data)
 
     def latest_pair(self, now: float | None = None,
                     max_age: float | None = None) -> tuple[Frame, Frame]:
         """Newest (colour, depth) pair within tolerance, not older than max_age (if given)."""
-        if not self._color:
+        colors, depths = self.color.frames(), self.depth.frames()
+        if not colors:
             raise NoFrameError("no colour frame received yet")
-        if not self._depth:
+        if not depths:
             raise NoFrameError("no depth frame received yet")
-        for color in sorted(self._color, key=lambda f: f.stamp, reverse=True):
-            depth = min(self._depth, key=lambda f: abs(f.stamp - color.stamp))
+        for color in sorted(colors, key=lambda f: f.stamp, reverse=True):
+            depth = min(depths, key=lambda f: abs(f.stamp - color.stamp))
             if abs(depth.stamp - color.stamp) <= self.tolerance:
                 if now is not None and max_age is not None and now - color.stamp > max_age:
                     raise NoFrameError(
                         f"newest colour/depth pair is {now - color.stamp:.2f} s old "
                         f"(max_frame_age {max_age:.2f} s)")
                 return color, depth
-        gap = min(abs(c.stamp - d.stamp) for c in self._color for d in self._depth)
+        gap = min(abs(c.stamp - d.stamp) for c in colors for d in depths)
         raise NoFrameError(f"no colour/depth pair within {self.tolerance * 1e3:.0f} ms "
                            f"(closest stamps differ by {gap * 1e3:.0f} ms)")

@@ -126,6 +126,19 @@ def test_grasp_outside_the_image_fails(executor):
     assert_no_motion(executor)
 
 
+def test_malformed_depth_frame_is_dropped_and_named_in_the_failure(executor):
+    hdr = header(executor)
+    broken = image_msg(table_depth(), "32FC1", hdr)
+    broken.data = bytes(broken.data)[:1000]  # truncated in transit
+    for _ in range(3):
+        executor.depth_pub.publish(broken)
+        executor.spin_for(0.03)
+    s = send(executor, GOOD, hdr, depth=None)
+    assert s.phase == TaskStatus.FAILED and "depth frame" in s.reason, s.reason
+    assert "last depth frame dropped" in s.reason, s.reason
+    assert_no_motion(executor)
+
+
 def test_no_depth_frame_for_the_grasp_fails(executor):
     hdr = header(executor)
     send(executor, GOOD, hdr, depth=table_depth())  # any outcome; fills the buffers

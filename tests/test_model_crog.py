@@ -185,7 +185,7 @@ def test_auxiliary_category_heads_and_loss():
     ref = F.cross_entropy(out["aux_sem"].detach(), sem, ignore_index=255) + \
         F.cross_entropy(out["aux_txt"][:1].detach(), torch.tensor([2]))
     assert parts["aux"] == pytest.approx(float(ref), rel=1e-5)
-    assert float(total) == pytest.approx(float(base) + 0.5 * float(ref), rel=1e-5)
+    assert float(total.detach()) == pytest.approx(float(base.detach()) + 0.5 * float(ref), rel=1e-5)
     tg.update(semantic=torch.full((2, g, g), 255), target_class=torch.tensor([255, 255]))
     assert m.loss(out, tg)[1]["aux"] == 0.0
     assert set(m.eval()(img, tok)) == {"mask", "qua", "sin", "cos", "wid"}  # training only

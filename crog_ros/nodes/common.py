@@ -33,6 +33,26 @@ PHASE_NAMES = {TaskStatus.RECEIVED: "received", TaskStatus.PERCEIVED: "perceived
 TERMINAL_PHASES = (TaskStatus.SUCCEEDED, TaskStatus.FAILED)
 
 
+class DroppedInputs:
+    """Why each input stream's last message was dropped (a malformed image, bad camera_info):
+    logged (throttled) when it happens, cleared by the next good message, and appended to the
+    reason of a request that then fails for lack of input."""
+
+    def __init__(self, logger):
+        self._logger = logger
+        self._why: dict[str, str] = {}
+
+    def ok(self, stream: str) -> None:
+        self._why.pop(stream, None)
+
+    def dropped(self, stream: str, err: Exception) -> None:
+        self._why[stream] = str(err)
+        self._logger.warn(f"{stream} dropped: {err}", throttle_duration_sec=5.0)
+
+    def summary(self) -> str:
+        return "".join(f"; last {k} dropped: {v}" for k, v in list(self._why.items()))
+
+
 class StartupError(RuntimeError):
     """A node cannot start (bad parameter, checkpoint that does not load): exit with one line."""
 

@@ -11,7 +11,6 @@ import json
 import queue
 import threading
 import time
-from collections import deque
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -29,6 +28,7 @@ from crog_ros.nodes.common import (
     EVENT_QOS,
     RELIABLE_QOS,
     SENSOR_QOS,
+    DroppedInputs,
     run_node,
     status_msg,
 )
@@ -45,6 +45,7 @@ from crog_ros.robot.pick_place import PickPlaceConfig, PlanningError, plan_retre
 from crog_ros.robot.task import ARM_CHOICES, TaskError, plan_task
 from crog_ros.robot.trajectory import JointLimits, StreamTiming
 from crog_ros.sim.world import load_world_config
+from crog_ros.sync import FrameBuffer, NoFrameError
 from crog_ros.transforms import matrix_to_pose7, pose7_to_matrix
 
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -124,8 +125,9 @@ class GraspExecutorNode(Node):
 
         self._lock = threading.Lock()
         self.camera = None
-        self._depth = deque(maxlen=int(p["frame_buffer"]))  # (stamp, depth)
-        self._masks = deque(maxlen=int(p["frame_buffer"]))  # (stamp, mask)
+        self._depth = FrameBuffer("depth frame", int(p["frame_buffer"]))
+        self._masks = FrameBuffer("mask", int(p["frame_buffer"]))
+        self.inputs = DroppedInputs(self.get_logger())
         self._joints: dict[str, tuple[float, float]] = {}  # name -> (position, sim time)
         self._stopped = {a: False for a in self.arms}
         self._last_setpoint: dict[str, np.ndarray] = {}
@@ -170,20 +172,27 @@ class GraspExecutorNode(Node):
 
     def _on_depth(self, msg):
         try:
-            self._depth.append((stamp_to_sec(msg.header.stamp), depth_from_msg(msg)))
+            self._depth.add(stamp_to_sec(msg.header.stamp), depth_from_msg(msg))
+            self.inputs.ok("depth frame")
         except ImageError as err:
-            self.get_logger().warn(f"depth frame dropped: {err}", throttle_duration_sec=5.0)
+            self.inputs.dropped("depth frame", err)
 
     def _on_mask(self, msg):
-        if msg.encoding == "mono8":
-            mask = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)
-            self._masks.append((stamp_to_sec(msg.header.stamp), mask[:, : msg.width] > 0))
+        size_ok = msg.step >= msg.width and len(msg.data) == msg.step * msg.height
+        if msg.encoding != "mono8" or not size_ok:
+            self.inputs.dropped("mask", ValueError(f"expected a mono8 mask, got {msg.encoding} "
+                                                   f"{msg.width}x{msg.height}"))
+            return
+        mask = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)
+        self._masks.add(stamp_to_sec(msg.header.stamp), mask[:, : msg.width] > 0)
+        self.inputs.ok("mask")
 
     def _on_info(self, msg):
         try:
             self.camera = camera_from_info(msg)
+            self.inputs.ok("camera_info")
         except ValueError as err:
-            self.get_logger().warn(f"camera_info ignored: {err}", throttle_duration_sec=5.0)
+            self.inputs.dropped("camera_info", err)
 
     def _on_joints(self, msg):
         now = self._now()
@@ -218,14 +227,11 @@ class GraspExecutorNode(Node):
             raise TaskError("arm", f"{arm} joint states are {age:.2f} s old (stale)")
         return np.array([q for q, _ in got])
 
-    def _frame_for(self, frames, stamp, what, tolerance):
-        best = min(list(frames), key=lambda f: abs(f[0] - stamp), default=None)
-        if best is None:
-            raise TaskError("depth", f"no {what} received yet")
-        if abs(best[0] - stamp) > tolerance:
-            raise TaskError("depth", f"no {what} within {tolerance:.2f} s of the grasp's frame "
-                            f"(t={stamp:.3f}; nearest of {len(frames)} is {best[0]:.3f})")
-        return best[1]
+    def _frame_for(self, frames: FrameBuffer, stamp, tolerance):
+        try:
+            return frames.nearest(stamp, tolerance).data
+        except NoFrameError as err:
+            raise TaskError("depth", f"{err} (the grasp's frame){self.inputs.summary()}") from err
 
     def _work(self):
         while not self._halt.is_set():
@@ -251,8 +257,8 @@ class GraspExecutorNode(Node):
             try:
                 if self.camera is None:
                     raise TaskError("depth", "no camera_info received on "
-                                    "/camera/color/camera_info")
-                return self.camera, self._frame_for(self._depth, stamp, "depth frame", tol)
+                                    "/camera/color/camera_info" + self.inputs.summary())
+                return self.camera, self._frame_for(self._depth, stamp, tol)
             except TaskError:
                 if time.monotonic() > deadline or self._halt.is_set():
                     raise
@@ -263,7 +269,7 @@ class GraspExecutorNode(Node):
         stamp = stamp_to_sec(req.header.stamp)
         camera, depth = self._inputs(stamp)
         try:
-            mask = self._frame_for(self._masks, stamp, "mask", 1e-6)
+            mask = self._frame_for(self._masks, stamp, 1e-6)
         except TaskError:
             mask = None  # the grasp rectangle alone then gives the depth
         max_age = float(self.params["joint_state_timeout"])

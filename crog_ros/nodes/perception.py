@@ -21,6 +21,7 @@ from crog_ros.nodes.common import (
     EVENT_QOS,
     RELIABLE_QOS,
     SENSOR_QOS,
+    DroppedInputs,
     StartupError,
     run_node,
     status_msg,
@@ -61,7 +62,7 @@ class PerceptionNode(Node):
                                      min_grounding_score=p["min_grounding_score"])
         self.sync = ApproxTimeSync(tolerance=float(p["sync_tolerance"]))
         self.camera = None
-        self._input_errors: dict[str, str] = {}  # stream -> why its last message was dropped
+        self.inputs = DroppedInputs(self.get_logger())
         self._ids = itertools.count(1)
         self._jobs: queue.Queue = queue.Queue(maxsize=max(1, int(p["queue_size"]) + 1))
         self._busy = threading.Lock()
@@ -98,30 +99,26 @@ class PerceptionNode(Node):
                                f"{err}") from err
 
     # -- frames -------------------------------------------------------------------------------
-    def _dropped(self, stream: str, err: Exception):
-        self._input_errors[stream] = str(err)
-        self.get_logger().warn(f"{stream} dropped: {err}", throttle_duration_sec=5.0)
-
     def _on_color(self, msg: Image):
         try:
             self.sync.add_color(stamp_to_sec(msg.header.stamp), (msg.header, color_from_msg(msg)))
-            self._input_errors.pop("colour frame", None)
+            self.inputs.ok("colour frame")
         except ImageError as err:
-            self._dropped("colour frame", err)
+            self.inputs.dropped("colour frame", err)
 
     def _on_depth(self, msg: Image):
         try:
             self.sync.add_depth(stamp_to_sec(msg.header.stamp), depth_from_msg(msg))
-            self._input_errors.pop("depth frame", None)
+            self.inputs.ok("depth frame")
         except ImageError as err:
-            self._dropped("depth frame", err)
+            self.inputs.dropped("depth frame", err)
 
     def _on_info(self, msg: CameraInfo):
         try:
             self.camera = camera_from_info(msg)
-            self._input_errors.pop("camera_info", None)
+            self.inputs.ok("camera_info")
         except ValueError as err:
-            self._dropped("camera_info", err)
+            self.inputs.dropped("camera_info", err)
 
     # -- instructions -------------------------------------------------------------------------
     def _status(self, rid, text, phase, reason=""):
@@ -162,7 +159,7 @@ class PerceptionNode(Node):
                     self._status(rid, text, TaskStatus.FAILED, f"internal error: {err!r}")
 
     def _answer(self, rid: str, text: str):
-        dropped = "".join(f"; last {k} dropped: {v}" for k, v in self._input_errors.items())
+        dropped = self.inputs.summary()
         if self.camera is None:
             raise PerceptionError("no camera_info received yet on /camera/color/camera_info"
                                   + dropped)
