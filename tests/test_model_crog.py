@@ -190,3 +190,23 @@ def test_auxiliary_category_heads_and_loss():
     assert m.loss(out, tg)[1]["aux"] == 0.0
     assert set(m.eval()(img, tok)) == {"mask", "qua", "sin", "cos", "wid"}  # training only
     assert CROG(get_preset("crog-tiny", aux_weight=0.5)).aux is None  # not sized yet
+
+
+def test_category_prior_feeds_the_auxiliary_heads_into_the_masks():
+    kw = dict(aux_weight=0.5, aux_classes=4, proj_skip=(8, 4))
+    img, tok = _batch(get_preset("crog-tiny"))
+    for prior in (True, False):
+        torch.manual_seed(0)
+        m = CROG(get_preset("crog-tiny", category_prior=prior, **kw)).eval()
+        assert (m.proj.prior is not None) == prior
+        if prior:  # starts as the plain projector: the map's 1x1 conv is zero
+            assert not m.proj.prior.weight.detach().any()
+            torch.nn.init.constant_(m.proj.prior.weight, 1.0)
+        with torch.no_grad():
+            before = m(img, tok)["mask"].clone()
+            m.aux["txt"].bias.copy_(torch.tensor([0.0, 9.0, -9.0, -9.0]))  # "names category 1"
+            after = m(img, tok)["mask"]
+        changed = not torch.allclose(before, after)
+        assert changed == prior  # without the prior the heads never touch inference
+    with pytest.raises(ValueError, match="proj_skip"):
+        CROG(get_preset("crog-tiny", category_prior=True, aux_weight=0.5, aux_classes=4))

@@ -192,7 +192,8 @@ class MultiTaskProjector(nn.Module):
     """
 
     def __init__(self, word_dim: int, vis_dim: int, dims: tuple[int, int], n_maps: int = 5,
-                 kernel_size: int = 3, skip: tuple[int, int, int, int] | None = None):
+                 kernel_size: int = 3, skip: tuple[int, int, int, int] | None = None,
+                 prior: bool = False):
         super().__init__()
         d1, d2 = dims
         self.in_dim = d2
@@ -214,25 +215,37 @@ class MultiTaskProjector(nn.Module):
                 conv_layer(d1, d2, 3),
                 nn.Conv2d(d2, d2 * n_maps, 1),
             )
+        self.prior = None
+        if prior:
+            if not self.use_skip:
+                raise ValueError("category_prior needs the stride-8 skip (proj_skip)")
+            # the category-match map joins at stride 8; zero start = the projector without it
+            self.prior = nn.Conv2d(1, d1, 1)
+            nn.init.zeros_(self.prior.weight)
+            nn.init.zeros_(self.prior.bias)
         self.txt = nn.Linear(word_dim, d2 * kernel_size * kernel_size + 1)
 
     def project_skips(self, s8: torch.Tensor, s4: torch.Tensor):
         """1x1 projections of the backbone skips: run per image, before expressions share it."""
         return self.skip8(s8), self.skip4(s4)
 
-    def visual(self, x: torch.Tensor, skips=None) -> torch.Tensor:
-        """``skips``: the output of :meth:`project_skips` (one row per expression)."""
+    def visual(self, x: torch.Tensor, skips=None, prior=None) -> torch.Tensor:
+        """``skips``: the output of :meth:`project_skips` (one row per expression); ``prior``:
+        (B, 1, h8, w8) category-match map (``CROGConfig.category_prior``)."""
         if not self.use_skip:
             return self.vis(x)
         p8, p4 = skips
         x = F.interpolate(x, size=p8.shape[-2:], mode="bilinear", align_corners=False)
         x = self.up1(torch.cat([x, p8], 1))
+        if self.prior is not None and prior is not None:
+            x = x + self.prior(prior)
         x = F.interpolate(x, size=p4.shape[-2:], mode="bilinear", align_corners=False)
         x = self.up2(torch.cat([x, p4], 1))
         return self.out(x)
 
-    def forward(self, x: torch.Tensor, state: torch.Tensor, skips=None) -> torch.Tensor:
-        x = self.visual(x, skips)  # B, n*C, H, W
+    def forward(self, x: torch.Tensor, state: torch.Tensor, skips=None,
+                prior=None) -> torch.Tensor:
+        x = self.visual(x, skips, prior)  # B, n*C, H, W
         b, _, h, w = x.shape
         c, n, k = self.in_dim, self.n_maps, self.kernel_size
         params = self.txt(state)
@@ -275,11 +288,6 @@ class CROG(nn.Module):
         skip = None
         if cfg.proj_skip[0] and cfg.proj_skip[1]:
             skip = (cfg.proj_skip[0], cfg.proj_skip[1], cfg.fpn_in[0], cfg.vision_width * 4)
-        self.proj = MultiTaskProjector(cfg.embed_dim, cfg.vis_dim, cfg.proj_dims,
-                                       len(self.map_names), skip=skip)
-        if cfg.kernel_init_std is not None:
-            nn.init.normal_(self.proj.txt.weight, std=cfg.kernel_init_std)
-            nn.init.zeros_(self.proj.txt.bias)
         self.aux = None
         if cfg.aux_weight > 0 and cfg.aux_classes >= 2:  # aux_classes 0: not sized from data yet
             self.aux = nn.ModuleDict({
@@ -287,6 +295,12 @@ class CROG(nn.Module):
                 "sem16": nn.Conv2d(cfg.fpn_in[1], cfg.aux_classes, 1),
                 "txt": nn.Linear(cfg.embed_dim, cfg.aux_classes),
             })
+        self.use_prior = cfg.category_prior and self.aux is not None
+        self.proj = MultiTaskProjector(cfg.embed_dim, cfg.vis_dim, cfg.proj_dims,
+                                       len(self.map_names), skip=skip, prior=self.use_prior)
+        if cfg.kernel_init_std is not None:
+            nn.init.normal_(self.proj.txt.weight, std=cfg.kernel_init_std)
+            nn.init.zeros_(self.proj.txt.bias)
 
     def forward(self, image: torch.Tensor, tokens: torch.Tensor,
                 image_index: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
@@ -297,24 +311,33 @@ class CROG(nn.Module):
         feats = self.backbone.encode_image(image, return_stride4=use_skip)
         skips = self.proj.project_skips(feats[0], feats[3]) if use_skip else None
         aux_sem = None
-        if self.aux is not None and self.training:  # per image, before expressions share it
+        if self.aux is not None and (self.training or self.use_prior):  # per image
             aux_sem = self.aux["sem8"](feats[0]) + F.interpolate(
                 self.aux["sem16"](feats[1]), size=feats[0].shape[-2:], mode="bilinear",
                 align_corners=False)
         feats = feats[:3]
+        sem = aux_sem
         if image_index is not None:
             feats = tuple(f.index_select(0, image_index) for f in feats)
             if skips is not None:
                 skips = tuple(f.index_select(0, image_index) for f in skips)
+            if sem is not None:
+                sem = sem.index_select(0, image_index)
         words, state = self.backbone.encode_text(tokens)
+        aux_txt = self.aux["txt"](state) if aux_sem is not None else None
+        prior = None
+        if self.use_prior:
+            # P(pixel's category = the category the sentence names): the aligned space that
+            # CLIP's pretraining would give, built from the two auxiliary heads
+            prior = (sem.softmax(1) * aux_txt.softmax(1)[:, :, None, None]).sum(1, keepdim=True)
         fq = self.neck(feats, state)
         if self.decoder is not None:
             fq = self.decoder(fq, words, pad_mask)
-        out = self.proj(fq, state, skips)
+        out = self.proj(fq, state, skips, prior)
         outputs = {name: out[:, i : i + 1] for i, name in enumerate(self.map_names)}
-        if aux_sem is not None:
+        if aux_sem is not None and self.training:
             outputs["aux_sem"] = aux_sem
-            outputs["aux_txt"] = self.aux["txt"](state)
+            outputs["aux_txt"] = aux_txt
         return outputs
 
     # ----------------------------------------------------------------------------------------

@@ -3,7 +3,9 @@
 Metric conventions (crog_ros.metrics): IoU on the original-resolution boolean masks; J@N with CROG's
 evaluation conventions (predicted and GT height 20 px, GT width clipped to 100 px, rect IoU > 0.25)
 and the wrap-aware 30-degree angle gate (``--angle-gate crog`` gives the official, non-wrapping
-test). J@1 uses the best grasp, J@Any every decoded peak on the referred object.
+test). J@1 uses the best grasp, J@Any any of the best ``J_ANY_MAX_GRASPS`` (100) decoded peaks
+on the referred object: uncapped, a saturated quality plateau (thousands of equal peaks) makes
+skimage's peak spacing quadratic and one sample can take minutes.
 """
 from __future__ import annotations
 
@@ -20,6 +22,8 @@ from crog_ros.metrics import GroundingGraspMeter, jacquard_success, mask_iou
 
 from .predictor import postprocess
 from .transforms import CROGTrainDataset, normalize_batch, output_affine
+
+J_ANY_MAX_GRASPS = 100
 
 log = logging.getLogger(__name__)
 FAMILIES = ("name", "attribute", "relation", "location", "mixed")
@@ -54,7 +58,8 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
             shape = ds.mask_shapes[i]
             out_aff = output_affine(ds.affines[i][0], cfg.out_stride)
             maps = {k: v[j] for k, v in act.items()}
-            mask, _, grasps, score = postprocess(maps, out_aff, shape, cfg, top_k=None)
+            mask, _, grasps, score = postprocess(maps, out_aff, shape, cfg,
+                                                 top_k=J_ANY_MAX_GRASPS)
             gt = ds.gt_mask(i)
             iou = mask_iou(mask, gt)
             j1 = ja = None

@@ -67,6 +67,9 @@ class CROGConfig:
     # dataset's class dictionary by `crog train` (a network built before that has no aux heads).
     aux_weight: float = 0.0
     aux_classes: int = 0
+    # crog-cpu addition: the product of the two auxiliary heads' softmaxes, P(pixel category =
+    # named category), joins the projector at stride 8 (needs aux heads and proj_skip).
+    category_prior: bool = False
     # std of the text->kernel Linear's initial weights (None = PyTorch default, as CRIS); a small
     # value starts every output map near 0 when training from random initialisation
     kernel_init_std: float | None = None
@@ -178,6 +181,7 @@ PRESETS: dict[str, dict] = {
         per_image=3,
         grad_clip=5.0,
         aux_weight=0.5,
+        category_prior=True,
     ),
     # unit tests only
     "crog-tiny": dict(

@@ -264,10 +264,12 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             raise ValueError("CLIP weights do not fit the preset:\n" + clip_report.summary())
     if init and not resume:
         ck = load_checkpoint(init, map_location="cpu", expect_preset=cfg.name)
-        new = load_weights_strict(model, ck["state_dict"], source=str(init), new_ok=("aux.",))
+        new = load_weights_strict(model, ck["state_dict"], source=str(init),
+                                  new_ok=("aux.", "proj.prior."))
         if D.main:
-            print(f"initialised from {init}" + (f" ({len(new)} new tensors: auxiliary heads)"
-                                                if new else ""), file=sys.stderr)
+            print(f"initialised from {init}" + (f" ({len(new)} new tensors: auxiliary heads / "
+                                                f"category prior)" if new else ""),
+                  file=sys.stderr)
     seed_everything(seed + D.rank)
     model.to(D.device)
     use_amp = D.device.type == "cuda"
