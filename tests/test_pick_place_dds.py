@@ -1,7 +1,10 @@
 """End to end over DDS, no network: a ground-truth grasp on a box ends with the box in a container.
 
 arm (PyBullet) and grasp_executor run as separate processes on simulated time; the test plays
-perception with the dataset annotator's ground-truth grasp (tests/gt_pick.py).
+perception with the dataset annotator's ground-truth grasp (tests/gt_pick.py). Once with the
+default 125 Hz setpoint stream at twice real time, and once at 500 Hz (both nodes'
+`control_rate`) in real time: 1,000 setpoints per wall second is more than the Python arm node
+takes on 2 loaded cores while it also renders the camera (the stream then falls seconds behind).
 """
 import sys
 
@@ -13,12 +16,15 @@ from crog_msgs.msg import TaskStatus
 from crog_ros.sim.world import load_world_config
 
 
-@pytest.fixture(scope="module")
-def system():
+@pytest.fixture(scope="module", params=[(125.0, 2.0), (500.0, 1.0)], ids=["125Hz", "500Hz"])
+def system(request):
     procs = RosProcesses()
-    procs.start([f"{sys.prefix}/bin/arm", "--ros-args", "-p", "real_time_factor:=2.0",
-                 "-p", "initial_scene_seed:=-1"])
-    procs.start([f"{sys.prefix}/bin/grasp_executor", "--ros-args", "-p", "use_sim_time:=true"])
+    hz, rtf = request.param
+    rate = f"control_rate:={hz}"
+    procs.start([f"{sys.prefix}/bin/arm", "--ros-args", "-p", f"real_time_factor:={rtf}",
+                 "-p", "initial_scene_seed:=-1", "-p", rate])
+    procs.start([f"{sys.prefix}/bin/grasp_executor", "--ros-args", "-p", "use_sim_time:=true",
+                 "-p", rate])
     client = RosClient(procs.domain_id)
     client.logs = lambda: "\n".join(procs.log(p)[-3000:] for p in procs.procs)
     try:
