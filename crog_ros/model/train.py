@@ -535,6 +535,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="expressions of one image per batch (crog-cpu: 2; 1 = random batches)")
     p.add_argument("--aux-weight", type=float, default=None,
                    help="weight of the auxiliary category losses (0 = off; default: preset)")
+    p.add_argument("--no-category-prior", action="store_true",
+                   help="ablation: the auxiliary heads do not feed the projector")
     p.add_argument("--train-samples", type=int, default=None, help="use a subset of train")
     p.add_argument("--val-samples", type=int, default=300,
                    help="validation subset size (evenly spaced; 0 = no validation)")
@@ -566,6 +568,8 @@ def run(args) -> int:
         overrides["per_image"] = args.per_image
     if args.aux_weight is not None:
         overrides["aux_weight"] = args.aux_weight
+    if args.no_category_prior:
+        overrides["category_prior"] = False
     cfg = get_preset(args.preset, **overrides)
     epochs = args.epochs if args.epochs is not None else cfg.epochs
     batch = args.batch_size if args.batch_size is not None else cfg.batch_size
