@@ -181,7 +181,9 @@ def test_over_long_instruction_is_truncated_not_refused(perception):
     text = "pick the red apple " + "that is really very close to the other objects " * 20
     mine, final = ask(c, text)
     assert final.phase in (TaskStatus.PERCEIVED, TaskStatus.FAILED)
-    assert "empty" not in final.reason
+    # answered by the model (found or not), never refused as text
+    assert "empty instruction" not in final.reason and "long" not in final.reason, final.reason
+    assert final.phase == TaskStatus.PERCEIVED or "referred object not found" in final.reason
     c.spin_for(0.5)
     assert "truncated" in c.log()
 

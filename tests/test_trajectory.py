@@ -93,3 +93,7 @@ def test_stream_timing_reports_lateness_and_wall_intervals():
     assert s["late_ms"]["mean"] == pytest.approx(0.6)
     assert s["wall_interval_ms"]["max"] == pytest.approx(5.0)  # 2 ms + the 3 ms delay
     assert s["wall_interval_ms"]["p50"] == pytest.approx(2.0)
+    timing.start_segment()  # the pause before the next segment is not an interval
+    timing.record(20.0, 20.0, 200.0)
+    assert timing.summary()["wall_interval_ms"]["max"] == pytest.approx(5.0)
+    assert timing.summary()["setpoints"] == 6

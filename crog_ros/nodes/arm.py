@@ -89,9 +89,10 @@ class ArmNode(Node):
         self._stop = threading.Event()
         self._stopped_published = {}
 
-        # Commands must reach the sim thread in arrival order (a reentrant group on the
-        # multi-threaded executor reorders a burst of setpoints, which looks like a jump and
-        # trips the protective stop); services block on the sim thread, so they get their own.
+        # Commands must reach the sim thread in arrival order: under a multi-threaded executor
+        # (run_node spins single-threaded; a component container may not) a reentrant group
+        # could reorder a burst of setpoints, which looks like a jump and trips the protective
+        # stop. Services block on the sim thread, so they get their own group.
         commands, group = MutuallyExclusiveCallbackGroup(), ReentrantCallbackGroup()
         self.clock_pub = self.create_publisher(Clock, "/clock", 10)
         self.js_pub = self.create_publisher(JointState, "/joint_states", SENSOR_QOS)

@@ -5,7 +5,7 @@ import sys
 import traceback
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
@@ -65,8 +65,14 @@ def status_msg(node, request_id: str, instruction: str, phase: int, reason: str 
     return msg
 
 
-def run_node(factory, args=None, threads: int = 4) -> int:
-    """Create the node, spin it on a multi-threaded executor, exit cleanly on Ctrl-C.
+def run_node(factory, args=None) -> int:
+    """Create the node, spin it on a single-threaded executor, exit cleanly on Ctrl-C.
+
+    Single-threaded on purpose: the nodes' callbacks only convert and queue (their work runs in
+    their own threads), and rclpy's MultiThreadedExecutor starved them under load: with it the
+    executor node's setpoint stream fell up to 0.8 s behind its schedule (p99, 125 Hz) and a
+    plan was once refused for 0.79 s old joint states; single-threaded, the p99 is ~50 ms
+    (bench/bench_executor_stream.py, same machine and minute).
 
     A StartupError (or ValueError/FileNotFoundError during construction) ends the process with a
     one-line message and exit code 1 instead of a traceback wall.
@@ -79,7 +85,7 @@ def run_node(factory, args=None, threads: int = 4) -> int:
         except (StartupError, ValueError, FileNotFoundError) as err:
             print(f"[crog_ros] cannot start: {err}", file=sys.stderr, flush=True)
             return 1
-        executor = MultiThreadedExecutor(num_threads=threads)
+        executor = SingleThreadedExecutor()
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -342,6 +342,7 @@ class GraspExecutorNode(Node):
         """Publish each sample at its time on the node clock (sim or wall)."""
         pub = self.cmd_pubs[arm]
         t0 = self._now()
+        self._timing.start_segment()
         for t, q in zip(segment.times, segment.positions, strict=True):
             while (now := self._now()) - t0 < t:
                 if self._halt.is_set():

@@ -160,27 +160,32 @@ class StreamTiming:
     """Send-side timing of a setpoint stream: for every setpoint, when it was due (segment start
     + its sample time) and when it was published, on the node clock (sim time in the demo) and
     on the wall clock. Lateness on the node clock is how far the stream trails its schedule;
-    wall-clock intervals show the rhythm the arm actually receives."""
+    wall-clock intervals (within a segment, not across the gripper's pauses between segments)
+    show the rhythm the arm actually receives."""
 
     def __init__(self, rate_hz: float):
         self.rate_hz = float(rate_hz)
         self.late: list[float] = []  # s, node clock
-        self.wall: list[float] = []  # s, wall clock (perf_counter)
+        self.intervals: list[float] = []  # s, wall clock, between setpoints of one segment
+        self._last_wall: float | None = None
+
+    def start_segment(self) -> None:
+        self._last_wall = None
 
     def record(self, due: float, sent: float, wall: float) -> None:
         self.late.append(sent - due)
-        self.wall.append(wall)
+        if self._last_wall is not None:
+            self.intervals.append(wall - self._last_wall)
+        self._last_wall = wall
 
     def summary(self) -> dict:
         """Counts and percentiles in ms (empty dict before the first setpoint)."""
         if not self.late:
             return {}
-        late = np.asarray(self.late) * 1e3
-        out = {"setpoints": len(late), "rate_hz": self.rate_hz,
-               "late_ms": _percentiles(late)}
-        if len(self.wall) > 1:
-            gaps = np.diff(np.asarray(self.wall)) * 1e3
-            out["wall_interval_ms"] = _percentiles(gaps)
+        out = {"setpoints": len(self.late), "rate_hz": self.rate_hz,
+               "late_ms": _percentiles(np.asarray(self.late) * 1e3)}
+        if self.intervals:
+            out["wall_interval_ms"] = _percentiles(np.asarray(self.intervals) * 1e3)
         return out
 
 
