@@ -81,3 +81,18 @@ def test_default_path():
     if default_checkpoint_path().is_file():
         p = Predictor.load()
         assert p.cfg.name == "crog-cpu"
+
+
+def test_single_object_decoding_keeps_the_most_confident_part():
+    from crog_ros.model.predictor import keep_best_component
+
+    prob = np.zeros((40, 60), np.float32)
+    prob[5:25, 5:25] = 0.6  # large, less confident
+    prob[10:16, 40:46] = 0.9  # small, most confident: the referred object
+    prob[30:32, 50:52] = 0.4
+    mask = prob > 0.35
+    kept = keep_best_component(mask, prob)
+    assert kept.sum() == 36 and kept[12, 42] and not kept[10, 10] and not kept[31, 51]
+    one = np.zeros_like(mask)
+    one[1:4, 1:4] = True
+    assert np.array_equal(keep_best_component(one, prob), one)  # one part: unchanged

@@ -32,8 +32,10 @@ FAMILIES = ("name", "attribute", "relation", "location", "mixed")
 @torch.inference_mode()
 def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, device="cpu",
                      angle_gate: str = "wrap", progress: bool = False, keep_records=False,
-                     amp: bool = False):
-    """Run the model on a ``keep_eval`` dataset; returns (summary dict in percent, records)."""
+                     amp: bool = False, single_object: bool = True):
+    """Run the model on a ``keep_eval`` dataset; returns (summary dict in percent, records).
+    ``single_object``: decode only the mask's most probable connected part (the predictor's
+    default; False = the paper's decoding)."""
     model = getattr(model, "module", model)
     was_training = model.training
     model.eval()
@@ -59,7 +61,8 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
             out_aff = output_affine(ds.affines[i][0], cfg.out_stride)
             maps = {k: v[j] for k, v in act.items()}
             mask, _, grasps, score = postprocess(maps, out_aff, shape, cfg,
-                                                 top_k=J_ANY_MAX_GRASPS)
+                                                 top_k=J_ANY_MAX_GRASPS,
+                                                 single_object=single_object)
             gt = ds.gt_mask(i)
             iou = mask_iou(mask, gt)
             j1 = ja = None
@@ -149,6 +152,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
     p.add_argument("--angle-gate", default="wrap", choices=("wrap", "crog"))
+    p.add_argument("--all-components", action="store_true",
+                   help="the paper's decoding: keep every mask pixel over the threshold (default:"
+                        " only the most probable connected part, one object)")
     p.add_argument("--show", type=int, default=0, metavar="N", help="write N overlay PNGs")
     p.add_argument("--show-dir", default=None, help="folder for --show (default: next to --out)")
     p.add_argument("--cache-dir", default=None)
@@ -172,9 +178,11 @@ def run(args) -> int:
     ds, base = open_split(args.data, args.split, args.version, cfg, keep_eval=True,
                           max_samples=args.max_samples, cache_dir=args.cache_dir,
                           return_base=True)
+    single = not args.all_components
     res, records = evaluate_dataset(model, cfg, ds, args.batch_size, args.device,
                                     angle_gate=args.angle_gate, progress=True,
-                                    keep_records=True)
+                                    keep_records=True, single_object=single)
+    res["decoding"] = "single object" if single else "all components"
     res["checkpoint"] = str(path)
     res["preset"] = cfg.name
     res["split"] = args.split
@@ -194,7 +202,7 @@ def run(args) -> int:
         picked = _pick_show(records, args.show)
         for rec in picked:
             # recompute the mask at full resolution for the drawing
-            rec["mask"] = _mask_for(model, cfg, ds, rec["index"], args.device)
+            rec["mask"] = _mask_for(model, cfg, ds, rec["index"], args.device, single)
         paths = write_show(ds, picked, args.show, show_dir, base)
         print(f"wrote {len(paths)} overlays to {show_dir}")
     if args.update_checkpoint:
@@ -220,11 +228,11 @@ def _pick_show(records, n):
 
 
 @torch.inference_mode()
-def _mask_for(model, cfg, ds, i, device):
+def _mask_for(model, cfg, ds, i, device, single_object=True):
     items = CROGTrainDataset.collate([ds[i]])
     act = model.activate(model(normalize_batch(items["image"].to(device)),
                                items["tokens"].to(device), items["image_index"].to(device)))
     maps = {k: v[0, 0].float().cpu().numpy() for k, v in act.items()}
     mask, _, _, _ = postprocess(maps, output_affine(ds.affines[i][0], cfg.out_stride),
-                                ds.mask_shapes[i], cfg)
+                                ds.mask_shapes[i], cfg, single_object=single_object)
     return mask

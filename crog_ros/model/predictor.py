@@ -58,14 +58,37 @@ def default_checkpoint_path() -> Path:
     return models_dir() / DEFAULT_CHECKPOINT
 
 
+def keep_best_component(mask: np.ndarray, prob: np.ndarray) -> np.ndarray:
+    """The connected part of ``mask`` with the highest mean probability: a referring expression
+    names one object, and a mask split over two objects of the named category is neither.
+    (Mean rather than total mass, which favours the larger object: on 300 val samples, mean
+    gives mIoU 50.1 / Pr@50 54.3 / J@1 27.3, mass 47.8 / 52.0 / 24.0, all parts 48.6 / 35.7 /
+    27.0.)"""
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    if n <= 2:
+        return mask
+    lab = labels.ravel()
+    mean = np.bincount(lab, weights=prob.ravel(), minlength=n) / np.maximum(
+        np.bincount(lab, minlength=n), 1)
+    mean[0] = -1.0
+    return labels == int(np.argmax(mean))
+
+
 def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[int, int],
                 cfg: CROGConfig, top_k: int | None = 5, gate_px: int = GATE_PX,
+                single_object: bool = True,
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Activated stride-4 maps (each (h, w) float32) -> (mask, mask_prob, grasps, score)."""
+    """Activated stride-4 maps (each (h, w) float32) -> (mask, mask_prob, grasps, score).
+
+    ``single_object`` (default) keeps only the mask's most probable connected part, and grasps
+    are decoded on it alone; False gives the paper's decoding (every pixel over the threshold).
+    """
     h, w = shape
     prob = unwarp_map(act["mask"], out_aff, shape, cv2.INTER_LINEAR)
     np.clip(prob, 0.0, 1.0, out=prob)
     mask = prob > cfg.mask_threshold
+    if single_object and mask.any():
+        mask = keep_best_component(mask, prob)
     score = float(prob[mask].mean()) if mask.any() else float(prob.max(initial=0.0))
     grasps = np.zeros((0, 6), np.float64)
     if "qua" in act:
@@ -99,12 +122,13 @@ def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[in
 
 class Predictor:
     def __init__(self, model, cfg: CROGConfig, checkpoint: dict | None = None, device="cpu",
-                 num_threads: int | None = None):
+                 num_threads: int | None = None, single_object: bool = True):
         if num_threads:
             torch.set_num_threads(int(num_threads))
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.cfg = cfg
+        self.single_object = single_object
         self.checkpoint_meta = {k: v for k, v in (checkpoint or {}).items()
                                 if k not in ("state_dict", "optimizer", "config_obj")}
         s = cfg.input_size
@@ -114,7 +138,8 @@ class Predictor:
         self._affines: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
     @classmethod
-    def load(cls, path=None, device="cpu", num_threads: int | None = None) -> Predictor:
+    def load(cls, path=None, device="cpu", num_threads: int | None = None,
+             single_object: bool = True) -> Predictor:
         from .checkpoint import model_from_checkpoint
 
         path = default_checkpoint_path() if path is None else Path(path)
@@ -124,7 +149,8 @@ class Predictor:
                                                    "`crog train`, see models/README.md)"
                                                    if path.name == DEFAULT_CHECKPOINT else ""))
         model, cfg, ckpt = model_from_checkpoint(path, map_location="cpu")
-        pred = cls(model, cfg, ckpt, device=device, num_threads=num_threads)
+        pred = cls(model, cfg, ckpt, device=device, num_threads=num_threads,
+                   single_object=single_object)
         pred.path = Path(path)
         return pred
 
@@ -170,6 +196,7 @@ class Predictor:
         text = self.check_inputs(rgb, text)
         act, cut = self.raw_maps(rgb, text)
         _, out_aff = self._affine(*rgb.shape[:2])
-        mask, prob, grasps, score = postprocess(act, out_aff, rgb.shape[:2], self.cfg, top_k)
+        mask, prob, grasps, score = postprocess(act, out_aff, rgb.shape[:2], self.cfg, top_k,
+                                                single_object=self.single_object)
         return Prediction(mask=mask, mask_prob=prob, grasps=grasps, score=score, truncated=cut,
                           text=text)

@@ -44,6 +44,8 @@ PARAMETERS = {
     "num_threads": (2, "torch CPU threads"),
     "top_k": (5, "number of ranked grasps published"),
     "min_grounding_score": (0.3, "below this the referred object counts as not found"),
+    "single_object": (True, "keep only the mask's most probable connected part (one object); "
+                            "false = the paper's decoding"),
     "max_frame_age": (2.0, "seconds; an older colour/depth pair is stale"),
     "sync_tolerance": (0.02, "seconds between colour and depth stamps of one pair"),
     "publish_overlay": (True, "publish /crog/overlay (rgb8)"),
@@ -93,7 +95,8 @@ class PerceptionNode(Node):
 
         torch.set_num_threads(int(p["num_threads"]))
         try:
-            return Predictor.load(p["checkpoint"] or None, device=p["device"])
+            return Predictor.load(p["checkpoint"] or None, device=p["device"],
+                                  single_object=bool(p["single_object"]))
         except Exception as err:  # noqa: BLE001 - any load failure is a startup failure
             raise StartupError(f"checkpoint '{p['checkpoint'] or 'default'}' does not load: "
                                f"{err}") from err
