@@ -60,7 +60,7 @@ def test_plan_on_a_reachable_box(kins, rate):
     assert abs(dq[5]) <= math.pi / 2 + abs(dq[0]) + 0.05
     close = next(s for s in plan.steps if s.name == "close")
     assert close.gripper_opening == 0.0 and close.verify_holding
-    assert plan.steps[0].gripper_opening == pytest.approx(0.07)
+    assert plan.steps[0].gripper_opening == pytest.approx(cfg.gripper.stroke)  # opens fully
     assert plan.planning_time < 0.5  # target 0.1 s; bench/bench_ik.py measures it
 
 

@@ -74,3 +74,13 @@ def test_failures_are_categorised(setup):
     with pytest.raises(TaskError, match="^arm: unknown arm choice"):
         plan_task(grasp_at(cam, [0.0, 0.0, 0.05]), depth, None, cam, T_WORLD_CAM, kins, q, cfg,
                   arm_choice="middle")
+
+
+def test_pregrasp_opening_is_full_by_default_and_width_based_on_request():
+    from crog_ros.robot.grasp_pose import GripperGeometry
+
+    g = GripperGeometry()
+    assert g.pregrasp_opening(0.03) == pytest.approx(g.stroke)  # weak widths: open fully
+    tight = GripperGeometry(min_pregrasp_opening=0.0)
+    assert tight.pregrasp_opening(0.03) == pytest.approx(0.05)  # width + 2 cm
+    assert tight.pregrasp_opening(0.2) == pytest.approx(tight.stroke)  # never past the stroke

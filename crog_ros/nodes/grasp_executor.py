@@ -66,6 +66,9 @@ def _defaults() -> dict:
         "gripper_stroke": (grip.stroke, "m, max opening"),
         "finger_depth": (grip.finger_depth, "m, fingertips below the object's top at the grasp"),
         "tcp_offset": (grip.tcp_offset, "m, tool0 -> fingertip centre along tool0 z"),
+        "min_pregrasp_opening": (grip.min_pregrasp_opening,
+                                 "m, the gripper opens at least this much before descending "
+                                 "(default: fully; else grasp width + 2 cm)"),
         "approach_height": (PickPlaceConfig.approach_height, "m, pre-grasp above the grasp"),
         "lift_height": (PickPlaceConfig.lift_height, "m, lift above the grasp"),
         "speed_scaling": (1.0, "0..1, scales joint velocity limits"),
@@ -113,7 +116,8 @@ class GraspExecutorNode(Node):
                              jerk=np.full(6, float(p["max_jerk"])))
         gripper = GripperGeometry(stroke=float(p["gripper_stroke"]),
                                   finger_depth=float(p["finger_depth"]),
-                                  tcp_offset=float(p["tcp_offset"]))
+                                  tcp_offset=float(p["tcp_offset"]),
+                                  min_pregrasp_opening=float(p["min_pregrasp_opening"]))
         self.config = PickPlaceConfig(
             approach_height=float(p["approach_height"]), lift_height=float(p["lift_height"]),
             limits=limits, dt=1.0 / rate, speed_scaling=float(p["speed_scaling"]), gripper=gripper,

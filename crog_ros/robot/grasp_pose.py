@@ -22,10 +22,16 @@ class GripperGeometry:
     tcp_offset: float = DEFAULT_GRIPPER.tcp_offset  # tool0 -> fingertip centre along tool0 z [m]
     table_clearance: float = 0.012  # fingertips never lower than table + this [m]
     opening_margin: float = 0.02  # pre-grasp opening = object width + this (<= stroke) [m]
+    # Never open less than this before descending [m]. Default: the whole stroke, because the
+    # shipped model under-predicts grasp widths (median 29 vs 63 px on val) and fingers opened
+    # to a too-small width land on the object's top. Lower it for a model whose widths you
+    # trust, in clutter where a fully open gripper would touch the neighbours.
+    min_pregrasp_opening: float = DEFAULT_GRIPPER.stroke
     min_holding_opening: float = 0.004  # fingers closed closer than this = nothing held [m]
 
     def pregrasp_opening(self, width_m: float) -> float:
-        return float(np.clip(width_m + self.opening_margin, 0.0, self.stroke))
+        wanted = max(width_m + self.opening_margin, self.min_pregrasp_opening)
+        return float(np.clip(wanted, 0.0, self.stroke))
 
 
 @dataclass
