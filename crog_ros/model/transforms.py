@@ -161,9 +161,8 @@ def semantic_grid(semantic: np.ndarray, fwd: np.ndarray, size: int,
                   stride: int = SEMANTIC_STRIDE) -> np.ndarray:
     """Category-id map (H, W) -> (S/stride, S/stride) uint8 sampled at the cell centres."""
     out = size // stride
-    m = fwd.copy() / stride
-    m[:, 2] -= (stride - 1) / 2.0 / stride
-    return cv2.warpAffine(np.ascontiguousarray(semantic, np.uint8), m, (out, out),
+    return cv2.warpAffine(np.ascontiguousarray(semantic, np.uint8), output_affine(fwd, stride),
+                          (out, out),
                           flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                           borderValue=IGNORE_CLASS)
 

@@ -292,7 +292,7 @@ class GraspExecutorNode(Node):
         self.get_logger().info(f"{req.request_id}: {plan.arm} arm, grasp #{task.rank}, "
                                f"{plan.duration:.1f} s, planned in {ms:.0f} ms")
         self._status(req, TaskStatus.EXECUTING, f"grasp #{task.rank}", plan.arm)
-        self._timing = StreamTiming(float(self.params["control_rate"]))
+        self._timing = StreamTiming(self._timing.rate_hz)  # a fresh record per task
         try:
             self._execute(req, plan)
         finally:
