@@ -167,6 +167,34 @@ def test_loader_semantic_map(dataset, monkeypatch):
     assert np.all((sem2 == sem) | (sem2 == ocid.IGNORE_CLASS))
 
 
+def test_loader_anchor_class_is_the_category_a_relation_refers_to(dataset):
+    ds = ocid.OCIDVLGDataset(dataset, "train", with_semantic=True)
+    cls = ocid.load_class_dict(dataset)
+    families = set()
+    for n, item in enumerate(ds.items):
+        prog = item["program"]
+        names = [p["function"] for p in prog]
+        anchor = ds.anchor_class_of(item)
+        if "relate" not in names:
+            assert anchor == ocid.NO_ANCHOR
+            continue
+        families.add(item["family"])
+        first = prog[1]  # scene -> the anchor's own filter comes first
+        value = first["value_inputs"][0]
+        want = (int(cls.cnames[value]) if first["function"] == "filter_category"
+                else int(cls.instance_to_class[cls.subnames[value]]))
+        assert anchor == want != ocid.NO_ANCHOR
+        assert anchor != ds.class_of(item["target"])  # anchors are of another category
+        if n < 20:
+            assert ds[n]["anchor_class"] == anchor
+    assert "relation" in families
+    # a program given as text (the released OCID-VLG's form) and a broken one
+    rel = next(it for it in ds.items if "relate" in [p["function"] for p in it["program"]])
+    assert ds.anchor_class_of({**rel, "program": str(rel["program"])}) == ds.anchor_class_of(rel)
+    assert ds.anchor_class_of({"program": "[{'function': "}) == ocid.IGNORE_CLASS
+    assert ds.anchor_class_of({}) == ocid.IGNORE_CLASS
+
+
 def test_loader_sample(dataset):
     ds = ocid.OCIDVLGDataset(dataset, "train")
     assert len(ds) > 0

@@ -1,4 +1,6 @@
 """CROG network: shapes, loss, ablation switches, parameter groups, presets."""
+import math
+
 import pytest
 import torch
 import torch.nn.functional as F
@@ -210,3 +212,97 @@ def test_category_prior_feeds_the_auxiliary_heads_into_the_masks():
         assert changed == prior  # without the prior the heads never touch inference
     with pytest.raises(ValueError, match="proj_skip"):
         CROG(get_preset("crog-tiny", category_prior=True, aux_weight=0.5, aux_classes=4))
+
+
+def test_grasp_region_loss_regresses_the_unblurred_width_inside_the_grasps_only():
+    from crog_ros.grasp import draw_grasp_maps
+    from crog_ros.model.crog import GRASP_REGION_QUA
+
+    cfg = get_preset("crog-tiny", grasp_region_loss=True, grasp_fg_weight=10.0)
+    m = CROG(cfg)
+    o = cfg.out_size
+    angle = 0.6
+    width = 0.12  # 12 px of width_norm 100
+    maps = draw_grasp_maps([[o / 2, o / 2, 100 * width, 6.0, angle]], (o, o), sigma=1.0)
+    t = {k: torch.from_numpy(maps[k])[None, None] for k in ("qua", "sin", "cos", "wid")}
+    t["mask"] = (t["qua"] > 0).float()
+    region = t["qua"] >= GRASP_REGION_QUA
+    assert 0 < int(region.sum()) < o * o // 4
+    # right angle and the un-blurred width inside the region, nonsense outside: 0 loss
+    out = {"mask": torch.zeros(1, 1, o, o), "qua": t["qua"].clone(),
+           "sin": torch.full((1, 1, o, o), 5.0), "cos": torch.full((1, 1, o, o), -5.0),
+           "wid": torch.full((1, 1, o, o), 3.0)}
+    out["sin"][region] = math.sin(2 * angle)
+    out["cos"][region] = math.cos(2 * angle)
+    out["wid"][region] = width
+    _, parts = m.loss(out, t)
+    assert parts["qua"] == pytest.approx(0.0, abs=1e-9)
+    for name in ("sin", "cos", "wid"):
+        assert parts[name] == pytest.approx(0.0, abs=1e-6), name
+    # the blurred width map itself is below it at the region's edge, so predicting it costs
+    out["wid"] = t["wid"].clone()
+    assert m.loss(out, t)[1]["wid"] > 1e-4
+    # the paper's all-pixel loss sees the nonsense outside the region
+    paper = CROG(get_preset("crog-tiny"))
+    out["wid"][region] = width
+    assert paper.loss(out, t)[1]["sin"] > 1.0
+
+
+def test_mass_before_is_the_fraction_of_a_map_left_of_and_above_each_pixel():
+    from crog_ros.model.crog import mass_before, spatial_features
+
+    p = torch.zeros(1, 1, 8, 10)
+    p[0, 0, 1:3, 1:3] = 1.0  # left, upper blob
+    p[0, 0, 5:7, 6:9] = 1.0  # right, lower blob (6 px)
+    left = mass_before(p, 3).expand_as(p)
+    up = mass_before(p, 2).expand_as(p)
+    assert left.shape == p.shape
+    a, b = p[0, 0] > 0, torch.zeros(8, 10, dtype=torch.bool)
+    b[5:7, 6:9] = True
+    a &= ~b
+    assert float(left[0, 0][a].max()) < 0.4 < float(left[0, 0][b].min())
+    assert float(up[0, 0][a].max()) < 0.4 < float(up[0, 0][b].min())
+    assert float(left[0, 0, 0, -1]) == pytest.approx(10 / 11)  # all mass, eps 1 px
+    assert not mass_before(torch.zeros(1, 1, 4, 4), 3).any()  # an empty map stays 0
+    # the features: anchor map first, then the target times before/after fractions
+    anchor = torch.zeros_like(p)
+    anchor[0, 0, 1:3, 8:10] = 1.0  # right of the left blob
+    f = spatial_features(p, anchor)
+    assert f.shape == (1, 9, 8, 10)
+    assert torch.equal(f[:, 0], anchor[:, 0])
+    # the left blob has (almost) all anchor mass to its right: channel "target * after_x(a)"
+    assert float(f[0, 6][a].min()) > 0.9 and float(f[0, 5][a].max()) < 0.1
+    assert not f[:, 1:][p.expand(1, 8, 8, 10) == 0].any()  # only on the target's pixels
+
+
+def test_spatial_prior_adds_the_anchor_head_and_starts_as_the_category_prior():
+    kw = dict(aux_weight=0.5, aux_classes=4, proj_skip=(8, 4), category_prior=True)
+    img, tok = _batch(get_preset("crog-tiny"))
+    torch.manual_seed(0)
+    plain = CROG(get_preset("crog-tiny", **kw)).eval()
+    torch.manual_seed(0)
+    m = CROG(get_preset("crog-tiny", spatial_prior=True, **kw)).eval()
+    assert "anchor" in m.aux and m.proj.spatial is not None and "anchor" not in plain.aux
+    missing = m.load_state_dict(plain.state_dict(), strict=False).missing_keys
+    assert sorted(missing) == ["aux.anchor.bias", "aux.anchor.weight",
+                               "proj.spatial.bias", "proj.spatial.weight"]
+    with torch.no_grad():  # zero-initialised: the same output as without it
+        assert torch.allclose(m(img, tok)["mask"], plain(img, tok)["mask"], atol=1e-6)
+        torch.nn.init.constant_(m.proj.spatial.weight, 1.0)
+        before = m(img, tok)["mask"].clone()
+        m.aux["anchor"].bias.copy_(torch.tensor([-9.0, -9.0, 9.0, -9.0]))  # "anchor is cat 2"
+        assert not torch.allclose(before, m(img, tok)["mask"])
+    m.train()
+    out = m(img, tok)
+    assert out["aux_anchor"].shape == (2, 4)
+    g = get_preset("crog-tiny").input_size // 8
+    tg = _targets(get_preset("crog-tiny"))
+    tg.update(semantic=torch.zeros(2, g, g, dtype=torch.long), target_class=torch.tensor([1, 1]),
+              anchor_class=torch.tensor([2, 255]))
+    parts = m.loss(out, tg)[1]
+    ref = F.cross_entropy(out["aux_sem"].detach(), tg["semantic"]) + F.cross_entropy(
+        out["aux_txt"].detach(), tg["target_class"]) + F.cross_entropy(
+        out["aux_anchor"][:1].detach(), torch.tensor([2]))
+    assert parts["aux"] == pytest.approx(float(ref), rel=1e-5)
+    with pytest.raises(ValueError, match="category_prior"):
+        MultiTaskProjector(16, 16, (8, 4), skip=(8, 4, 8, 8), spatial=True)

@@ -13,6 +13,7 @@ The loader reads a generated root and a real OCID-VLG root alike.
 """
 from __future__ import annotations
 
+import ast
 import importlib.util
 import json
 from pathlib import Path
@@ -27,6 +28,7 @@ RGB_DIR, DEPTH_DIR, MASK_DIR = "rgb", "depth", "seg_mask_instances_combi"
 CLASS_DICT = "OCID_sub_class_dict.py"
 SCENES_FILE = "scenes.json"
 IGNORE_CLASS = 255  # "semantic" value of an object whose category is not known
+NO_ANCHOR = 0  # anchor_class of an expression without a relation (the background id)
 SPLITS = ("train", "val", "test")
 VERSIONS = ("multiple", "unique")
 ITEM_KEYS = ("image_filename", "question", "question_index", "answer", "target", "box", "grasps")
@@ -122,8 +124,10 @@ class OCIDVLGDataset(Dataset):
 
     ``with_semantic`` adds ``semantic``, the scene's category-id map (uint8: 0 background, the
     class dictionary's ``cnames`` ids, ``IGNORE_CLASS`` where an object's category is unknown),
-    and ``target_class``. Object labels come from ``scenes.json`` when the root has one (every
-    object), otherwise from the split's expressions (only referred objects are known).
+    ``target_class`` and ``anchor_class`` (the category of the object a relation refers to,
+    ``NO_ANCHOR`` without one; see :meth:`anchor_class_of`). Object labels come from
+    ``scenes.json`` when the root has one (every object), otherwise from the split's expressions
+    (only referred objects are known).
     """
 
     def __init__(self, root: str | Path, split: str, version: str = "multiple",
@@ -161,6 +165,31 @@ class OCIDVLGDataset(Dataset):
         to_class = getattr(self.class_dict, "instance_to_class", None) or {}
         sub = self.class_dict.subnames.get(label)
         return int(to_class.get(sub, IGNORE_CLASS)) if sub is not None else IGNORE_CLASS
+
+    def anchor_class_of(self, item: dict) -> int:
+        """Category id of the anchor of a relation ("the bowl left of the *cup*"): the filters
+        before the program's ``relate`` step name it. ``NO_ANCHOR`` for an expression without a
+        relation, ``IGNORE_CLASS`` when the program is missing or names an unknown object."""
+        program = item.get("program")
+        if isinstance(program, str):
+            try:
+                program = ast.literal_eval(program)
+            except (ValueError, SyntaxError):
+                return IGNORE_CLASS
+        if not isinstance(program, list):
+            return IGNORE_CLASS
+        steps = [p for p in program if isinstance(p, dict)]
+        names = [p.get("function") for p in steps]
+        if "relate" not in names:
+            return NO_ANCHOR
+        cnames = getattr(self.class_dict, "cnames", {}) or {}
+        for step in reversed(steps[: names.index("relate")]):
+            value = (step.get("value_inputs") or [None])[0]
+            if step.get("function") == "filter_instance":
+                return self.class_of(str(value))
+            if step.get("function") == "filter_category" and value in cnames:
+                return int(cnames[value])
+        return IGNORE_CLASS
 
     def semantic_map(self, scene_id: str, seg: np.ndarray) -> np.ndarray:
         """Instance map -> category-id map (uint8)."""
@@ -207,6 +236,7 @@ class OCIDVLGDataset(Dataset):
         if self.with_semantic:
             sample["semantic"] = self.semantic_map(item["image_filename"], seg)
             sample["target_class"] = self.class_of(item["target"])
+            sample["anchor_class"] = self.anchor_class_of(item)
         if self.with_depth:
             depth = read_image(base / DEPTH_DIR / im, cv2.IMREAD_UNCHANGED)
             sample["depth"] = depth.astype(np.float32) / np.float32(1000.0)

@@ -25,6 +25,8 @@ from .clip import CLIP
 from .presets import CROGConfig
 
 MAP_NAMES = ("mask", "qua", "sin", "cos", "wid")
+GRASP_REGION_QUA = 0.5
+"""qua target at and above which a pixel is inside a drawn grasp region (qua = blurred 0/1)."""
 
 
 def conv_layer(cin: int, cout: int, k: int = 3) -> nn.Sequential:
@@ -85,6 +87,30 @@ class FPN(nn.Module):
                             align_corners=False)
         fq = self.aggr(torch.cat([self.f4_proj3(f3), self.f4_proj4(f4), fq5], 1))
         return self.coordconv(fq)
+
+
+def mass_before(p: torch.Tensor, dim: int, eps: float = 1.0) -> torch.Tensor:
+    """Fraction of the mass of ``p`` (B, 1, H, W) that lies before each column (``dim`` 3) or
+    row (``dim`` 2), counting half of the own line; broadcastable to ``p``. ``eps`` (in pixels
+    of mass) keeps an empty map at 0 instead of 0/0."""
+    line = p.sum(5 - dim, keepdim=True)  # rows -> (B,1,H,1), columns -> (B,1,1,W)
+    total = line.sum(dim, keepdim=True)
+    return (line.cumsum(dim) - 0.5 * line) / (total + eps)
+
+
+SPATIAL_CHANNELS = 9
+
+
+def spatial_features(target: torch.Tensor, anchor: torch.Tensor) -> torch.Tensor:
+    """Category-match maps of the referred category and of the anchor (B, 1, H, W) -> (B, 9,
+    H, W): the anchor map, and the target map times the fraction of the target's / the
+    anchor's mass to its left, right, above and below (image up = further from the camera)."""
+    out = [anchor]
+    for ref in (target, anchor):
+        for dim in (3, 2):
+            before = mass_before(ref, dim)
+            out += [target * before, target * (1.0 - before)]
+    return torch.cat(out, 1)
 
 
 def pos1d(d_model: int, length: int) -> torch.Tensor:
@@ -193,7 +219,7 @@ class MultiTaskProjector(nn.Module):
 
     def __init__(self, word_dim: int, vis_dim: int, dims: tuple[int, int], n_maps: int = 5,
                  kernel_size: int = 3, skip: tuple[int, int, int, int] | None = None,
-                 prior: bool = False):
+                 prior: bool = False, spatial: bool = False):
         super().__init__()
         d1, d2 = dims
         self.in_dim = d2
@@ -223,6 +249,13 @@ class MultiTaskProjector(nn.Module):
             self.prior = nn.Conv2d(1, d1, 1)
             nn.init.zeros_(self.prior.weight)
             nn.init.zeros_(self.prior.bias)
+        self.spatial = None
+        if spatial:
+            if self.prior is None:
+                raise ValueError("spatial_prior needs category_prior")
+            self.spatial = nn.Conv2d(SPATIAL_CHANNELS, d1, 1)
+            nn.init.zeros_(self.spatial.weight)
+            nn.init.zeros_(self.spatial.bias)
         self.txt = nn.Linear(word_dim, d2 * kernel_size * kernel_size + 1)
 
     def project_skips(self, s8: torch.Tensor, s4: torch.Tensor):
@@ -231,14 +264,17 @@ class MultiTaskProjector(nn.Module):
 
     def visual(self, x: torch.Tensor, skips=None, prior=None) -> torch.Tensor:
         """``skips``: the output of :meth:`project_skips` (one row per expression); ``prior``:
-        (B, 1, h8, w8) category-match map (``CROGConfig.category_prior``)."""
+        (B, 1, h8, w8) category-match map (``CROGConfig.category_prior``), followed by the
+        ``SPATIAL_CHANNELS`` of :func:`spatial_features` with ``CROGConfig.spatial_prior``."""
         if not self.use_skip:
             return self.vis(x)
         p8, p4 = skips
         x = F.interpolate(x, size=p8.shape[-2:], mode="bilinear", align_corners=False)
         x = self.up1(torch.cat([x, p8], 1))
         if self.prior is not None and prior is not None:
-            x = x + self.prior(prior)
+            x = x + self.prior(prior[:, :1])
+            if self.spatial is not None:
+                x = x + self.spatial(prior[:, 1:])
         x = F.interpolate(x, size=p4.shape[-2:], mode="bilinear", align_corners=False)
         x = self.up2(torch.cat([x, p4], 1))
         return self.out(x)
@@ -296,8 +332,12 @@ class CROG(nn.Module):
                 "txt": nn.Linear(cfg.embed_dim, cfg.aux_classes),
             })
         self.use_prior = cfg.category_prior and self.aux is not None
+        self.use_spatial = cfg.spatial_prior and self.use_prior
+        if self.use_spatial:
+            self.aux["anchor"] = nn.Linear(cfg.embed_dim, cfg.aux_classes)
         self.proj = MultiTaskProjector(cfg.embed_dim, cfg.vis_dim, cfg.proj_dims,
-                                       len(self.map_names), skip=skip, prior=self.use_prior)
+                                       len(self.map_names), skip=skip, prior=self.use_prior,
+                                       spatial=self.use_spatial)
         if cfg.kernel_init_std is not None:
             nn.init.normal_(self.proj.txt.weight, std=cfg.kernel_init_std)
             nn.init.zeros_(self.proj.txt.bias)
@@ -329,7 +369,14 @@ class CROG(nn.Module):
         if self.use_prior:
             # P(pixel's category = the category the sentence names): the aligned space that
             # CLIP's pretraining would give, built from the two auxiliary heads
-            prior = (sem.softmax(1) * aux_txt.softmax(1)[:, :, None, None]).sum(1, keepdim=True)
+            sem_p = sem.softmax(1)
+            prior = (sem_p * aux_txt.softmax(1)[:, :, None, None]).sum(1, keepdim=True)
+        aux_anchor = None
+        if self.use_spatial:
+            # the anchor's classes without background (= "no relation"), so no anchor -> ~0
+            aux_anchor = self.aux["anchor"](state)
+            anchor = (sem_p[:, 1:] * aux_anchor.softmax(1)[:, 1:, None, None]).sum(1, keepdim=True)
+            prior = torch.cat([prior, spatial_features(prior, anchor)], 1)
         fq = self.neck(feats, state)
         if self.decoder is not None:
             fq = self.decoder(fq, words, pad_mask)
@@ -338,6 +385,8 @@ class CROG(nn.Module):
         if aux_sem is not None and self.training:
             outputs["aux_sem"] = aux_sem
             outputs["aux_txt"] = aux_txt
+            if aux_anchor is not None:
+                outputs["aux_anchor"] = aux_anchor
         return outputs
 
     # ----------------------------------------------------------------------------------------
@@ -369,32 +418,50 @@ class CROG(nn.Module):
             parts["dice"] = dice.mean()
             total = total + cfg.mask_dice_weight * parts["dice"]
         if cfg.use_grasp:
-            weight = None
-            if cfg.grasp_fg_weight > 0:
-                weight = 1.0 + cfg.grasp_fg_weight * (tgt("qua").float() > 0.05).float()
-                wsum = weight.sum()
-            for name in MAP_NAMES[1:]:
-                pred = outputs[name].float()
-                if cfg.grasp_sigmoid and name in ("qua", "wid"):
-                    pred = torch.sigmoid(pred)
+            for name, (pred, target, weight) in self._grasp_terms(outputs, tgt).items():
                 if weight is None:
-                    parts[name] = F.smooth_l1_loss(pred, tgt(name).float())
+                    parts[name] = F.smooth_l1_loss(pred, target)
                 else:
-                    err = F.smooth_l1_loss(pred, tgt(name).float(), reduction="none")
-                    parts[name] = (err * weight).sum() / wsum
+                    err = F.smooth_l1_loss(pred, target, reduction="none")
+                    parts[name] = (err * weight).sum() / weight.sum().clamp_min(1.0)
                 total = total + float(cfg.loss_weights.get(name, 1.0)) * parts[name]
         if "aux_sem" in outputs and "semantic" in targets:
             parts["aux"] = self.aux_loss(outputs, targets)
             total = total + cfg.aux_weight * parts["aux"]
         return total, {k: float(v.detach()) for k, v in parts.items()}
 
+    def _grasp_terms(self, outputs, tgt) -> dict:
+        """(prediction, target, per-pixel weight or None) of each grasp map's smooth-L1."""
+        cfg = self.cfg
+        qua = tgt("qua").float()
+        weight = None
+        if cfg.grasp_fg_weight > 0:
+            weight = 1.0 + cfg.grasp_fg_weight * (qua > 0.05).float()
+        region = (qua >= GRASP_REGION_QUA).float() if cfg.grasp_region_loss else None
+        terms = {}
+        for name in MAP_NAMES[1:]:
+            pred = outputs[name].float()
+            if cfg.grasp_sigmoid and name in ("qua", "wid"):
+                pred = torch.sigmoid(pred)
+            target = tgt(name).float()
+            w = weight
+            if region is not None and name != "qua":
+                w = region
+                if name == "wid":  # both maps are the same blur of the same regions
+                    target = torch.where(region > 0, target / qua.clamp_min(1e-6), target)
+            terms[name] = (pred, target, w)
+        return terms
+
     @staticmethod
     def aux_loss(outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]):
-        """Pixel-category CE (per image) + referred-category CE (per expression); unknown
-        categories (``IGNORE_CLASS``) are ignored, and a batch without any known one adds 0."""
+        """Pixel-category CE (per image) + referred-category CE and, with the spatial prior,
+        anchor-category CE (per expression); unknown categories (``IGNORE_CLASS``) are ignored,
+        and a batch without any known one adds 0."""
         total = outputs["aux_sem"].new_zeros(())
-        for logits, labels in ((outputs["aux_sem"].float(), targets["semantic"].long()),
-                               (outputs["aux_txt"].float(), targets["target_class"].long())):
+        pairs = [("aux_sem", "semantic"), ("aux_txt", "target_class"),
+                 ("aux_anchor", "anchor_class")]
+        for logits, labels in ((outputs[o].float(), targets[t].long()) for o, t in pairs
+                               if o in outputs and t in targets):
             if bool((labels != IGNORE_CLASS).any()):
                 total = total + F.cross_entropy(logits, labels, ignore_index=IGNORE_CLASS)
         return total

@@ -58,6 +58,12 @@ class CROGConfig:
     # from random initialisation.
     mask_dice_weight: float = 0.0
     grasp_fg_weight: float = 0.0
+    # crog-cpu addition (False = the paper): sin/cos/wid are regressed only inside the grasp
+    # regions (qua target >= GRASP_REGION_QUA), against the un-blurred width wid/qua. Over all
+    # pixels the background's sin 0 / cos 1 / wid 0 pull the predictions at the grasp centres
+    # towards angle 0 and half width (shipped session-2 model: median width 36 vs 64 px, 40 %
+    # of top grasps within 30 deg). qua keeps its all-pixel loss (it must be 0 off the grasps).
+    grasp_region_loss: bool = False
     # crog-cpu addition (0 = the paper): auxiliary category supervision standing in for CLIP's
     # pretraining when training from random initialisation. A 1x1 head on the stride-8 and
     # stride-16 image stages predicts every pixel's object category (all objects of the scene,
@@ -70,6 +76,12 @@ class CROGConfig:
     # crog-cpu addition: the product of the two auxiliary heads' softmaxes, P(pixel category =
     # named category), joins the projector at stride 8 (needs aux heads and proj_skip).
     category_prior: bool = False
+    # crog-cpu addition (needs category_prior): a third auxiliary head names the category of a
+    # relation's anchor ("left of the *cup*"; background = no relation), and the projector also
+    # gets, at stride 8, the anchor-match map and where each pixel lies within the target's and
+    # the anchor's category mass (fraction of it to the left / above): the comparisons that
+    # relation and location expressions ask for, which the session-2 model got at chance level.
+    spatial_prior: bool = False
     # std of the text->kernel Linear's initial weights (None = PyTorch default, as CRIS); a small
     # value starts every output map near 0 when training from random initialisation
     kernel_init_std: float | None = None
@@ -171,6 +183,7 @@ PRESETS: dict[str, dict] = {
         loss_weights={"qua": 2.0, "sin": 1.0, "cos": 1.0, "wid": 1.0},
         mask_dice_weight=1.0,
         grasp_fg_weight=10.0,
+        grasp_region_loss=True,
         kernel_init_std=0.01,
         grasp_threshold=0.2,
         epochs=10,
@@ -182,6 +195,7 @@ PRESETS: dict[str, dict] = {
         grad_clip=5.0,
         aux_weight=0.5,
         category_prior=True,
+        spatial_prior=True,
     ),
     # unit tests only
     "crog-tiny": dict(

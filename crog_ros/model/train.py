@@ -265,7 +265,7 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     if init and not resume:
         ck = load_checkpoint(init, map_location="cpu", expect_preset=cfg.name)
         new = load_weights_strict(model, ck["state_dict"], source=str(init),
-                                  new_ok=("aux.", "proj.prior."))
+                                  new_ok=("aux.", "proj.prior.", "proj.spatial."))
         if D.main:
             print(f"initialised from {init}" + (f" ({len(new)} new tensors: auxiliary heads / "
                                                 f"category prior)" if new else ""),
@@ -298,7 +298,10 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
                                              drop_last=True, **common)
     steps_per_epoch = len(loader)
     if steps_per_epoch == 0:
-        raise ValueError(f"training set of {len(train_ds)} samples is smaller than one batch")
+        raise ValueError(
+            f"training set of {len(train_ds)} samples is smaller than one batch of {per_rank}"
+            + (f" with {cfg.per_image} expressions per image (a subset may hold one per scene:"
+               " pass --per-image 1)" if cfg.per_image > 1 else ""))
     milestones = [int(m) for m in cfg.milestones]
     state = {"epoch": 0, "global_step": 0, "best": None, "best_epoch": None, "history": [],
              "epochs": int(epochs), "milestones": milestones, "elapsed_s": 0.0,
@@ -372,6 +375,7 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             tg = dequantize_targets(batch["targets"].to(D.device, non_blocking=True))
             tg["semantic"] = batch["semantic"].to(D.device, non_blocking=True)
             tg["target_class"] = batch["target_class"].to(D.device, non_blocking=True)
+            tg["anchor_class"] = batch["anchor_class"].to(D.device, non_blocking=True)
             with torch.autocast(D.device.type, enabled=use_amp):
                 outputs = net(img, toks, batch["image_index"].to(D.device))
             loss, parts = model.loss(outputs, tg)

@@ -41,7 +41,7 @@ log = logging.getLogger(__name__)
 CLIP_MEAN = (0.48145466, 0.4578275, 0.40821073)
 CLIP_STD = (0.26862954, 0.26130258, 0.27577711)
 TARGET_NAMES = ("mask", "qua", "sin", "cos", "wid")
-CACHE_VERSION = 3
+CACHE_VERSION = 4
 SEMANTIC_STRIDE = 8  # the auxiliary category head reads the stride-8 backbone stage
 
 
@@ -213,7 +213,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
 
             it = tqdm(idx, desc=f"preprocess {len(idx)} samples", unit="sample", leave=False)
         images, image_of, targets, sentences, families, scenes = [], [], [], [], [], []
-        semantic, target_class = [], []
+        semantic, target_class, anchor_class = [], [], []
         scene_to_img: dict = {}
         masks, shapes, rects, affines = [], [], [], []
         for i in it:
@@ -227,6 +227,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
                                 if "semantic" in s else None)
             image_of.append(scene_to_img[scene])
             target_class.append(int(s.get("target_class", IGNORE_CLASS)))
+            anchor_class.append(int(s.get("anchor_class", IGNORE_CLASS)))
             targets.append(pre["targets"])
             sentences.append(str(s["sentence"]))
             families.append(str(s.get("family", "") or ""))
@@ -248,6 +249,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
         self.semantic = np.stack([m if m is not None else np.full((g, g), IGNORE_CLASS, np.uint8)
                                   for m in semantic]) if semantic else np.zeros((0, g, g), np.uint8)
         self.target_class = np.asarray(target_class, np.int64)
+        self.anchor_class = np.asarray(anchor_class, np.int64)
         self.sentences, self.families, self.scenes = sentences, families, scenes
         toks, flags = tokenize_with_flags(sentences or [""], self.word_len, warn=False)
         self.tokens = toks.numpy()[: len(sentences)]
@@ -265,6 +267,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
         arrays = dict(key=np.array(self.key), images=self.images, targets=self.targets,
                       image_of=self.image_of, tokens=self.tokens, truncated=self.truncated,
                       semantic=self.semantic, target_class=self.target_class,
+                      anchor_class=self.anchor_class,
                       source_index=self.source_index,
                       meta=np.array(json.dumps({"sentences": self.sentences,
                                                 "families": self.families,
@@ -293,6 +296,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             self.images, self.targets = z["images"], z["targets"]
             self.image_of, self.tokens, self.truncated = z["image_of"], z["tokens"], z["truncated"]
             self.semantic, self.target_class = z["semantic"], z["target_class"]
+            self.anchor_class = z["anchor_class"]
             self.source_index = z["source_index"]
             meta = json.loads(str(z["meta"]))
             self.sentences, self.families = meta["sentences"], meta["families"]
@@ -322,6 +326,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             "targets": torch.from_numpy(self.targets[i]),
             "semantic": torch.from_numpy(self.semantic[self.image_of[i]]),
             "target_class": int(self.target_class[i]),
+            "anchor_class": int(self.anchor_class[i]),
         }
 
     def gt_mask(self, i: int) -> np.ndarray:
@@ -350,6 +355,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             "targets": torch.stack([it["targets"] for it in items]),
             "semantic": torch.stack(semantic),
             "target_class": torch.tensor([it["target_class"] for it in items], dtype=torch.long),
+            "anchor_class": torch.tensor([it["anchor_class"] for it in items], dtype=torch.long),
         }
 
 
