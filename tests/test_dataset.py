@@ -165,6 +165,12 @@ def test_loader_semantic_map(dataset, monkeypatch):
     sem2 = ocid.OCIDVLGDataset(dataset, "train", with_semantic=True)[0]["semantic"]
     assert np.all(sem2[s["mask"]] == cat)
     assert np.all((sem2 == sem) | (sem2 == ocid.IGNORE_CLASS))
+    # the same at instance level: the referred object carries its own label's id
+    inst = s["instances"]
+    assert s["target_instance"] == int(cls.subnames[s["target"]]) == s["target_idx"]
+    assert np.all(inst[s["mask"]] == s["target_instance"]) and np.all(inst[seg == 0] == 0)
+    to_class = {int(k): int(v) for k, v in cls.instance_to_class.items()}
+    assert np.all(np.vectorize(to_class.get)(inst[seg > 0]) == sem[seg > 0])
 
 
 def test_loader_anchor_class_is_the_category_a_relation_refers_to(dataset):

@@ -275,34 +275,44 @@ def test_mass_before_is_the_fraction_of_a_map_left_of_and_above_each_pixel():
     assert not f[:, 1:][p.expand(1, 8, 8, 10) == 0].any()  # only on the target's pixels
 
 
-def test_spatial_prior_adds_the_anchor_head_and_starts_as_the_category_prior():
+def test_spatial_and_instance_priors_add_heads_and_start_as_the_category_prior():
     kw = dict(aux_weight=0.5, aux_classes=4, proj_skip=(8, 4), category_prior=True)
     img, tok = _batch(get_preset("crog-tiny"))
     torch.manual_seed(0)
     plain = CROG(get_preset("crog-tiny", **kw)).eval()
     torch.manual_seed(0)
-    m = CROG(get_preset("crog-tiny", spatial_prior=True, **kw)).eval()
-    assert "anchor" in m.aux and m.proj.spatial is not None and "anchor" not in plain.aux
+    m = CROG(get_preset("crog-tiny", spatial_prior=True, instance_prior=True, aux_instances=6,
+                        **kw)).eval()
+    assert {"anchor", "inst8", "inst16", "txt_inst"} <= set(m.aux) and "anchor" not in plain.aux
+    assert m.proj.context.in_channels == 1 + 9 and plain.proj.context is None
     missing = m.load_state_dict(plain.state_dict(), strict=False).missing_keys
-    assert sorted(missing) == ["aux.anchor.bias", "aux.anchor.weight",
-                               "proj.spatial.bias", "proj.spatial.weight"]
-    with torch.no_grad():  # zero-initialised: the same output as without it
+    assert sorted({k.rsplit(".", 1)[0] for k in missing}) == [
+        "aux.anchor", "aux.inst16", "aux.inst8", "aux.txt_inst", "proj.context"]
+    with torch.no_grad():  # zero-initialised: the same output as without them
         assert torch.allclose(m(img, tok)["mask"], plain(img, tok)["mask"], atol=1e-6)
-        torch.nn.init.constant_(m.proj.spatial.weight, 1.0)
-        before = m(img, tok)["mask"].clone()
-        m.aux["anchor"].bias.copy_(torch.tensor([-9.0, -9.0, 9.0, -9.0]))  # "anchor is cat 2"
-        assert not torch.allclose(before, m(img, tok)["mask"])
+        torch.nn.init.constant_(m.proj.context.weight, 1.0)
+        for head, bias in (("anchor", [-9.0, -9.0, 9.0, -9.0]),  # "the anchor is category 2"
+                           ("txt_inst", [-9.0, 9.0, -9.0, -9.0, -9.0, -9.0])):  # "instance 1"
+            before = m(img, tok)["mask"].clone()
+            m.aux[head].bias.copy_(torch.tensor(bias))
+            assert not torch.allclose(before, m(img, tok)["mask"]), head
     m.train()
     out = m(img, tok)
-    assert out["aux_anchor"].shape == (2, 4)
+    assert out["aux_anchor"].shape == (2, 4) and out["aux_txt_inst"].shape == (2, 6)
     g = get_preset("crog-tiny").input_size // 8
+    assert out["aux_inst"].shape == (2, 6, g, g)
     tg = _targets(get_preset("crog-tiny"))
+    inst = torch.randint(0, 6, (2, g, g))
     tg.update(semantic=torch.zeros(2, g, g, dtype=torch.long), target_class=torch.tensor([1, 1]),
-              anchor_class=torch.tensor([2, 255]))
+              anchor_class=torch.tensor([2, 255]), instances=inst,
+              target_instance=torch.tensor([255, 3]))
     parts = m.loss(out, tg)[1]
-    ref = F.cross_entropy(out["aux_sem"].detach(), tg["semantic"]) + F.cross_entropy(
-        out["aux_txt"].detach(), tg["target_class"]) + F.cross_entropy(
-        out["aux_anchor"][:1].detach(), torch.tensor([2]))
+    d = {k: v.detach() for k, v in out.items()}
+    ref = (F.cross_entropy(d["aux_sem"], tg["semantic"])
+           + F.cross_entropy(d["aux_txt"], tg["target_class"])
+           + F.cross_entropy(d["aux_anchor"][:1], torch.tensor([2]))
+           + F.cross_entropy(d["aux_inst"], inst)
+           + F.cross_entropy(d["aux_txt_inst"][1:], torch.tensor([3])))
     assert parts["aux"] == pytest.approx(float(ref), rel=1e-5)
     with pytest.raises(ValueError, match="category_prior"):
-        MultiTaskProjector(16, 16, (8, 4), skip=(8, 4, 8, 8), spatial=True)
+        MultiTaskProjector(16, 16, (8, 4), skip=(8, 4, 8, 8), context_channels=9)

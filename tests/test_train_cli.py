@@ -106,3 +106,20 @@ def test_lr_schedule():
     assert lr_factor(3, 0, 10, [3], 0.1, 0) == pytest.approx(0.1)
     assert lr_factor(0, 4, 10, [3], 0.1, 10) == pytest.approx(0.5)
     assert lr_factor(5, 0, 10, [3, 5], 0.1, 10) == pytest.approx(0.01)
+
+
+def test_fit_aux_classes_sizes_the_category_and_instance_heads(trained):
+    from crog_ros.data.ocid import load_class_dict
+    from crog_ros.model.presets import get_preset
+    from crog_ros.model.train import fit_aux_classes, open_split
+
+    _, data, _ = trained
+    cfg = get_preset("crog-cpu")
+    ds = open_split(data, "train", "multiple", cfg, progress=False)
+    classes = load_class_dict(data)
+    fitted = fit_aux_classes(cfg, data, ds)
+    assert fitted.aux_classes == len(classes.cnames)
+    assert fitted.aux_instances == len(classes.subnames)
+    assert set(np.unique(ds.instances)) - {255} <= set(range(len(classes.subnames)))
+    with pytest.raises(ValueError, match="instance id"):
+        fit_aux_classes(get_preset("crog-cpu", aux_instances=1), data, ds)

@@ -125,7 +125,8 @@ class OCIDVLGDataset(Dataset):
     ``with_semantic`` adds ``semantic``, the scene's category-id map (uint8: 0 background, the
     class dictionary's ``cnames`` ids, ``IGNORE_CLASS`` where an object's category is unknown),
     ``target_class`` and ``anchor_class`` (the category of the object a relation refers to,
-    ``NO_ANCHOR`` without one; see :meth:`anchor_class_of`). Object labels come from
+    ``NO_ANCHOR`` without one; see :meth:`anchor_class_of`), and the same at instance level:
+    ``instances`` (``subnames`` ids) and ``target_instance``. Object labels come from
     ``scenes.json`` when the root has one (every object), otherwise from the split's expressions
     (only referred objects are known).
     """
@@ -191,14 +192,26 @@ class OCIDVLGDataset(Dataset):
                 return int(cnames[value])
         return IGNORE_CLASS
 
-    def semantic_map(self, scene_id: str, seg: np.ndarray) -> np.ndarray:
-        """Instance map -> category-id map (uint8)."""
+    def instance_of(self, label: str) -> int:
+        """Instance id (``subnames``) of an instance label, ``IGNORE_CLASS`` if unknown."""
+        sub = self.class_dict.subnames.get(label)
+        return int(sub) if sub is not None and 0 <= int(sub) < IGNORE_CLASS else IGNORE_CLASS
+
+    def _label_map(self, scene_id: str, seg: np.ndarray, id_of) -> np.ndarray:
         lut = np.full(int(seg.max()) + 1, IGNORE_CLASS, np.uint8)
         lut[0] = 0
         for uid, label in self._object_labels.get(scene_id, {}).items():
             if 0 < uid < len(lut):
-                lut[uid] = self.class_of(label)
+                lut[uid] = id_of(label)
         return lut[seg]
+
+    def semantic_map(self, scene_id: str, seg: np.ndarray) -> np.ndarray:
+        """Instance map -> category-id map (uint8)."""
+        return self._label_map(scene_id, seg, self.class_of)
+
+    def instance_label_map(self, scene_id: str, seg: np.ndarray) -> np.ndarray:
+        """Instance map -> instance-label id map (``subnames`` ids, uint8)."""
+        return self._label_map(scene_id, seg, self.instance_of)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -237,6 +250,8 @@ class OCIDVLGDataset(Dataset):
             sample["semantic"] = self.semantic_map(item["image_filename"], seg)
             sample["target_class"] = self.class_of(item["target"])
             sample["anchor_class"] = self.anchor_class_of(item)
+            sample["instances"] = self.instance_label_map(item["image_filename"], seg)
+            sample["target_instance"] = self.instance_of(item["target"])
         if self.with_depth:
             depth = read_image(base / DEPTH_DIR / im, cv2.IMREAD_UNCHANGED)
             sample["depth"] = depth.astype(np.float32) / np.float32(1000.0)

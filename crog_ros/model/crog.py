@@ -219,7 +219,7 @@ class MultiTaskProjector(nn.Module):
 
     def __init__(self, word_dim: int, vis_dim: int, dims: tuple[int, int], n_maps: int = 5,
                  kernel_size: int = 3, skip: tuple[int, int, int, int] | None = None,
-                 prior: bool = False, spatial: bool = False):
+                 prior: bool = False, context_channels: int = 0):
         super().__init__()
         d1, d2 = dims
         self.in_dim = d2
@@ -249,13 +249,14 @@ class MultiTaskProjector(nn.Module):
             self.prior = nn.Conv2d(1, d1, 1)
             nn.init.zeros_(self.prior.weight)
             nn.init.zeros_(self.prior.bias)
-        self.spatial = None
-        if spatial:
+        self.context = None
+        if context_channels:
             if self.prior is None:
-                raise ValueError("spatial_prior needs category_prior")
-            self.spatial = nn.Conv2d(SPATIAL_CHANNELS, d1, 1)
-            nn.init.zeros_(self.spatial.weight)
-            nn.init.zeros_(self.spatial.bias)
+                raise ValueError("spatial_prior / instance_prior need category_prior")
+            # instance-match map and spatial features, zero start as well
+            self.context = nn.Conv2d(context_channels, d1, 1)
+            nn.init.zeros_(self.context.weight)
+            nn.init.zeros_(self.context.bias)
         self.txt = nn.Linear(word_dim, d2 * kernel_size * kernel_size + 1)
 
     def project_skips(self, s8: torch.Tensor, s4: torch.Tensor):
@@ -265,7 +266,8 @@ class MultiTaskProjector(nn.Module):
     def visual(self, x: torch.Tensor, skips=None, prior=None) -> torch.Tensor:
         """``skips``: the output of :meth:`project_skips` (one row per expression); ``prior``:
         (B, 1, h8, w8) category-match map (``CROGConfig.category_prior``), followed by the
-        ``SPATIAL_CHANNELS`` of :func:`spatial_features` with ``CROGConfig.spatial_prior``."""
+        context channels: the instance-match map (``instance_prior``) and the
+        ``SPATIAL_CHANNELS`` of :func:`spatial_features` (``spatial_prior``)."""
         if not self.use_skip:
             return self.vis(x)
         p8, p4 = skips
@@ -273,8 +275,8 @@ class MultiTaskProjector(nn.Module):
         x = self.up1(torch.cat([x, p8], 1))
         if self.prior is not None and prior is not None:
             x = x + self.prior(prior[:, :1])
-            if self.spatial is not None:
-                x = x + self.spatial(prior[:, 1:])
+            if self.context is not None:
+                x = x + self.context(prior[:, 1:])
         x = F.interpolate(x, size=p4.shape[-2:], mode="bilinear", align_corners=False)
         x = self.up2(torch.cat([x, p4], 1))
         return self.out(x)
@@ -335,9 +337,15 @@ class CROG(nn.Module):
         self.use_spatial = cfg.spatial_prior and self.use_prior
         if self.use_spatial:
             self.aux["anchor"] = nn.Linear(cfg.embed_dim, cfg.aux_classes)
+        self.use_instances = cfg.instance_prior and self.use_prior and cfg.aux_instances >= 2
+        if self.use_instances:
+            self.aux["inst8"] = nn.Conv2d(cfg.fpn_in[0], cfg.aux_instances, 1)
+            self.aux["inst16"] = nn.Conv2d(cfg.fpn_in[1], cfg.aux_instances, 1)
+            self.aux["txt_inst"] = nn.Linear(cfg.embed_dim, cfg.aux_instances)
+        context = int(self.use_instances) + SPATIAL_CHANNELS * int(self.use_spatial)
         self.proj = MultiTaskProjector(cfg.embed_dim, cfg.vis_dim, cfg.proj_dims,
                                        len(self.map_names), skip=skip, prior=self.use_prior,
-                                       spatial=self.use_spatial)
+                                       context_channels=context)
         if cfg.kernel_init_std is not None:
             nn.init.normal_(self.proj.txt.weight, std=cfg.kernel_init_std)
             nn.init.zeros_(self.proj.txt.bias)
@@ -350,19 +358,21 @@ class CROG(nn.Module):
         use_skip = self.proj.use_skip
         feats = self.backbone.encode_image(image, return_stride4=use_skip)
         skips = self.proj.project_skips(feats[0], feats[3]) if use_skip else None
-        aux_sem = None
+        aux_sem = aux_inst = None
         if self.aux is not None and (self.training or self.use_prior):  # per image
-            aux_sem = self.aux["sem8"](feats[0]) + F.interpolate(
-                self.aux["sem16"](feats[1]), size=feats[0].shape[-2:], mode="bilinear",
-                align_corners=False)
+            aux_sem = self._pixel_head(feats, "sem")
+            if self.use_instances:
+                aux_inst = self._pixel_head(feats, "inst")
         feats = feats[:3]
-        sem = aux_sem
+        sem, inst = aux_sem, aux_inst
         if image_index is not None:
             feats = tuple(f.index_select(0, image_index) for f in feats)
             if skips is not None:
                 skips = tuple(f.index_select(0, image_index) for f in skips)
             if sem is not None:
                 sem = sem.index_select(0, image_index)
+            if inst is not None:
+                inst = inst.index_select(0, image_index)
         words, state = self.backbone.encode_text(tokens)
         aux_txt = self.aux["txt"](state) if aux_sem is not None else None
         prior = None
@@ -371,12 +381,19 @@ class CROG(nn.Module):
             # CLIP's pretraining would give, built from the two auxiliary heads
             sem_p = sem.softmax(1)
             prior = (sem_p * aux_txt.softmax(1)[:, :, None, None]).sum(1, keepdim=True)
-        aux_anchor = None
+        aux_anchor = aux_txt_inst = None
+        context = []
+        if self.use_instances:
+            aux_txt_inst = self.aux["txt_inst"](state)
+            context.append((inst.softmax(1) * aux_txt_inst.softmax(1)[:, :, None, None])
+                           .sum(1, keepdim=True))
         if self.use_spatial:
             # the anchor's classes without background (= "no relation"), so no anchor -> ~0
             aux_anchor = self.aux["anchor"](state)
             anchor = (sem_p[:, 1:] * aux_anchor.softmax(1)[:, 1:, None, None]).sum(1, keepdim=True)
-            prior = torch.cat([prior, spatial_features(prior, anchor)], 1)
+            context.append(spatial_features(prior, anchor))
+        if context:
+            prior = torch.cat([prior, *context], 1)
         fq = self.neck(feats, state)
         if self.decoder is not None:
             fq = self.decoder(fq, words, pad_mask)
@@ -385,9 +402,17 @@ class CROG(nn.Module):
         if aux_sem is not None and self.training:
             outputs["aux_sem"] = aux_sem
             outputs["aux_txt"] = aux_txt
-            if aux_anchor is not None:
-                outputs["aux_anchor"] = aux_anchor
+            for name, value in (("aux_anchor", aux_anchor), ("aux_inst", aux_inst),
+                                ("aux_txt_inst", aux_txt_inst)):
+                if value is not None:
+                    outputs[name] = value
         return outputs
+
+    def _pixel_head(self, feats, kind: str) -> torch.Tensor:
+        """Per-pixel logits at stride 8 from the stride-8 and (upsampled) stride-16 stages."""
+        return self.aux[kind + "8"](feats[0]) + F.interpolate(
+            self.aux[kind + "16"](feats[1]), size=feats[0].shape[-2:], mode="bilinear",
+            align_corners=False)
 
     # ----------------------------------------------------------------------------------------
     def loss(self, outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]):
@@ -455,11 +480,13 @@ class CROG(nn.Module):
     @staticmethod
     def aux_loss(outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor]):
         """Pixel-category CE (per image) + referred-category CE and, with the spatial prior,
-        anchor-category CE (per expression); unknown categories (``IGNORE_CLASS``) are ignored,
+        anchor-category CE (per expression), and the pixel / referred instance CEs with the
+        instance prior; unknown categories (``IGNORE_CLASS``) are ignored,
         and a batch without any known one adds 0."""
         total = outputs["aux_sem"].new_zeros(())
         pairs = [("aux_sem", "semantic"), ("aux_txt", "target_class"),
-                 ("aux_anchor", "anchor_class")]
+                 ("aux_anchor", "anchor_class"), ("aux_inst", "instances"),
+                 ("aux_txt_inst", "target_instance")]
         for logits, labels in ((outputs[o].float(), targets[t].long()) for o, t in pairs
                                if o in outputs and t in targets):
             if bool((labels != IGNORE_CLASS).any()):

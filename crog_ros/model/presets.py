@@ -82,6 +82,12 @@ class CROGConfig:
     # the anchor's category mass (fraction of it to the left / above): the comparisons that
     # relation and location expressions ask for, which the session-2 model got at chance level.
     spatial_prior: bool = False
+    # crog-cpu addition (needs category_prior): the category prior once more at instance level
+    # (per-pixel instance-label head, sentence -> named instance head; aux_instances = the class
+    # dictionary's subnames, sized by `crog train`), for names, colours and types that tell
+    # instances of one category apart ("the key lime", "the red marker").
+    instance_prior: bool = False
+    aux_instances: int = 0
     # std of the text->kernel Linear's initial weights (None = PyTorch default, as CRIS); a small
     # value starts every output map near 0 when training from random initialisation
     kernel_init_std: float | None = None
@@ -196,6 +202,7 @@ PRESETS: dict[str, dict] = {
         aux_weight=0.5,
         category_prior=True,
         spatial_prior=True,
+        instance_prior=True,
     ),
     # unit tests only
     "crog-tiny": dict(

@@ -93,16 +93,22 @@ def fit_aux_classes(cfg: CROGConfig, data, train_ds: CROGTrainDataset) -> CROGCo
         return cfg
     from crog_ros.data.ocid import IGNORE_CLASS, load_class_dict
 
-    n = cfg.aux_classes or len(load_class_dict(data).cnames)
-    ids = np.concatenate([train_ds.semantic.reshape(-1), train_ds.target_class])
-    ids = ids[ids != IGNORE_CLASS]
-    if ids.size == 0:
-        log.warning("aux_weight > 0 but the training data has no object categories: the "
-                    "auxiliary loss adds nothing")
-    elif int(ids.max()) >= n:
-        raise ValueError(f"category id {int(ids.max())} in the training data does not fit "
-                         f"aux_classes={n}")
-    return dataclasses.replace(cfg, aux_classes=int(n)).validate()
+    classes = load_class_dict(data)
+    sizes = {"aux_classes": (cfg.aux_classes or len(classes.cnames), "category",
+                             (train_ds.semantic, train_ds.target_class, train_ds.anchor_class))}
+    if cfg.instance_prior:
+        sizes["aux_instances"] = (cfg.aux_instances or len(classes.subnames), "instance",
+                                  (train_ds.instances, train_ds.target_instance))
+    for field_name, (n, kind, arrays) in sizes.items():
+        ids = np.concatenate([a.reshape(-1) for a in arrays])
+        ids = ids[ids != IGNORE_CLASS]
+        if ids.size == 0:
+            log.warning("aux_weight > 0 but the training data has no object %s ids: the "
+                        "auxiliary loss adds nothing for them", kind)
+        elif int(ids.max()) >= n:
+            raise ValueError(f"{kind} id {int(ids.max())} in the training data does not fit "
+                             f"{field_name}={n}")
+    return dataclasses.replace(cfg, **{k: int(v[0]) for k, v in sizes.items()}).validate()
 
 
 def data_recipe(data) -> dict:
@@ -265,7 +271,7 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     if init and not resume:
         ck = load_checkpoint(init, map_location="cpu", expect_preset=cfg.name)
         new = load_weights_strict(model, ck["state_dict"], source=str(init),
-                                  new_ok=("aux.", "proj.prior.", "proj.spatial."))
+                                  new_ok=("aux.", "proj.prior.", "proj.context."))
         if D.main:
             print(f"initialised from {init}" + (f" ({len(new)} new tensors: auxiliary heads / "
                                                 f"category prior)" if new else ""),
@@ -375,7 +381,8 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             tg = dequantize_targets(batch["targets"].to(D.device, non_blocking=True))
             tg["semantic"] = batch["semantic"].to(D.device, non_blocking=True)
             tg["target_class"] = batch["target_class"].to(D.device, non_blocking=True)
-            tg["anchor_class"] = batch["anchor_class"].to(D.device, non_blocking=True)
+            for key in ("anchor_class", "instances", "target_instance"):
+                tg[key] = batch[key].to(D.device, non_blocking=True)
             with torch.autocast(D.device.type, enabled=use_amp):
                 outputs = net(img, toks, batch["image_index"].to(D.device))
             loss, parts = model.loss(outputs, tg)

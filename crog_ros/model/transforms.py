@@ -213,7 +213,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
 
             it = tqdm(idx, desc=f"preprocess {len(idx)} samples", unit="sample", leave=False)
         images, image_of, targets, sentences, families, scenes = [], [], [], [], [], []
-        semantic, target_class, anchor_class = [], [], []
+        semantic, target_class, anchor_class, instances, target_instance = [], [], [], [], []
         scene_to_img: dict = {}
         masks, shapes, rects, affines = [], [], [], []
         for i in it:
@@ -225,9 +225,12 @@ class CROGTrainDataset(torch.utils.data.Dataset):
                 images.append(pre["image"])
                 semantic.append(semantic_grid(s["semantic"], pre["fwd"], self.size)
                                 if "semantic" in s else None)
+                instances.append(semantic_grid(s["instances"], pre["fwd"], self.size)
+                                 if "instances" in s else None)
             image_of.append(scene_to_img[scene])
             target_class.append(int(s.get("target_class", IGNORE_CLASS)))
             anchor_class.append(int(s.get("anchor_class", IGNORE_CLASS)))
+            target_instance.append(int(s.get("target_instance", IGNORE_CLASS)))
             targets.append(pre["targets"])
             sentences.append(str(s["sentence"]))
             families.append(str(s.get("family", "") or ""))
@@ -246,10 +249,15 @@ class CROGTrainDataset(torch.utils.data.Dataset):
         self.targets = np.stack(targets) if targets else np.zeros((0, 5, o, o), np.uint8)
         self.image_of = np.asarray(image_of, np.int64)
         g = s_ // SEMANTIC_STRIDE
-        self.semantic = np.stack([m if m is not None else np.full((g, g), IGNORE_CLASS, np.uint8)
-                                  for m in semantic]) if semantic else np.zeros((0, g, g), np.uint8)
+
+        def grids(maps):
+            return np.stack([m if m is not None else np.full((g, g), IGNORE_CLASS, np.uint8)
+                             for m in maps]) if maps else np.zeros((0, g, g), np.uint8)
+
+        self.semantic, self.instances = grids(semantic), grids(instances)
         self.target_class = np.asarray(target_class, np.int64)
         self.anchor_class = np.asarray(anchor_class, np.int64)
+        self.target_instance = np.asarray(target_instance, np.int64)
         self.sentences, self.families, self.scenes = sentences, families, scenes
         toks, flags = tokenize_with_flags(sentences or [""], self.word_len, warn=False)
         self.tokens = toks.numpy()[: len(sentences)]
@@ -267,7 +275,8 @@ class CROGTrainDataset(torch.utils.data.Dataset):
         arrays = dict(key=np.array(self.key), images=self.images, targets=self.targets,
                       image_of=self.image_of, tokens=self.tokens, truncated=self.truncated,
                       semantic=self.semantic, target_class=self.target_class,
-                      anchor_class=self.anchor_class,
+                      anchor_class=self.anchor_class, instances=self.instances,
+                      target_instance=self.target_instance,
                       source_index=self.source_index,
                       meta=np.array(json.dumps({"sentences": self.sentences,
                                                 "families": self.families,
@@ -297,6 +306,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             self.image_of, self.tokens, self.truncated = z["image_of"], z["tokens"], z["truncated"]
             self.semantic, self.target_class = z["semantic"], z["target_class"]
             self.anchor_class = z["anchor_class"]
+            self.instances, self.target_instance = z["instances"], z["target_instance"]
             self.source_index = z["source_index"]
             meta = json.loads(str(z["meta"]))
             self.sentences, self.families = meta["sentences"], meta["families"]
@@ -327,6 +337,8 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             "semantic": torch.from_numpy(self.semantic[self.image_of[i]]),
             "target_class": int(self.target_class[i]),
             "anchor_class": int(self.anchor_class[i]),
+            "instances": torch.from_numpy(self.instances[self.image_of[i]]),
+            "target_instance": int(self.target_instance[i]),
         }
 
     def gt_mask(self, i: int) -> np.ndarray:
@@ -338,13 +350,14 @@ class CROGTrainDataset(torch.utils.data.Dataset):
         """Stack items; an image shared by several expressions is stacked once and
         ``image_index`` (B,) maps each expression to its row of ``image``."""
         order: dict[int, int] = {}
-        rows, semantic = [], []
+        rows, semantic, instances = [], [], []
         for it in items:
             key = it.get("image_id", -1 - len(order))
             if key not in order:
                 order[key] = len(rows)
                 rows.append(it["image"])
                 semantic.append(it["semantic"])
+                instances.append(it["instances"])
             it_row = order[key]
             it["_row"] = it_row
         return {
@@ -356,6 +369,9 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             "semantic": torch.stack(semantic),
             "target_class": torch.tensor([it["target_class"] for it in items], dtype=torch.long),
             "anchor_class": torch.tensor([it["anchor_class"] for it in items], dtype=torch.long),
+            "instances": torch.stack(instances),
+            "target_instance": torch.tensor([it["target_instance"] for it in items],
+                                            dtype=torch.long),
         }
 
 
