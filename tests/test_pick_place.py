@@ -87,13 +87,16 @@ def test_choose_arm(kins):
         choose_arm(kins, home, _grasp(0.0, 1.5), cfg)
 
 
-def test_pure_sim_pick_and_place_end_to_end(kins):
+# marker seed 1: an 18 mm marker lying on the table; with the fingertips 12 mm above the table
+# (the old table_clearance) the pads closed above its middle and squeezed it out
+@pytest.mark.parametrize("category,seed", [("food_box", 3), ("marker", 1)])
+def test_pure_sim_pick_and_place_end_to_end(kins, category, seed):
     """The core the ROS end-to-end test re-runs over DDS."""
     world = World()
     try:
         robot = SimRobot.create(world)
         scene = SceneBuilder(world).build(
-            SceneRequest(seed=3, num_objects=1, mode="isolated", categories=["food_box"]))
+            SceneRequest(seed=seed, num_objects=1, mode="isolated", categories=[category]))
         obj = scene.objects[0]
         rgb, depth, seg = world.render()
         mask = seg == obj.body_id

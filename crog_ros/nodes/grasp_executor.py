@@ -65,6 +65,8 @@ def _defaults() -> dict:
         "arms": (["left", "right"], "arms this executor drives"),
         "gripper_stroke": (grip.stroke, "m, max opening"),
         "finger_depth": (grip.finger_depth, "m, fingertips below the object's top at the grasp"),
+        "table_clearance": (grip.table_clearance, "m, fingertips never lower than the table + "
+                            "this at the grasp"),
         "tcp_offset": (grip.tcp_offset, "m, tool0 -> fingertip centre along tool0 z"),
         "min_pregrasp_opening": (grip.min_pregrasp_opening,
                                  "m, the gripper opens at least this much before descending "
@@ -116,6 +118,7 @@ class GraspExecutorNode(Node):
                              jerk=np.full(6, float(p["max_jerk"])))
         gripper = GripperGeometry(stroke=float(p["gripper_stroke"]),
                                   finger_depth=float(p["finger_depth"]),
+                                  table_clearance=float(p["table_clearance"]),
                                   tcp_offset=float(p["tcp_offset"]),
                                   min_pregrasp_opening=float(p["min_pregrasp_opening"]))
         self.config = PickPlaceConfig(

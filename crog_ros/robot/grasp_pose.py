@@ -20,7 +20,9 @@ class GripperGeometry:
     stroke: float = DEFAULT_GRIPPER.stroke  # max opening [m]
     finger_depth: float = 0.03  # how far the fingertips go below the object's top [m]
     tcp_offset: float = DEFAULT_GRIPPER.tcp_offset  # tool0 -> fingertip centre along tool0 z [m]
-    table_clearance: float = 0.012  # fingertips never lower than table + this [m]
+    # Fingertips never lower than table + this [m]. Below the equator of the thinnest object
+    # (markers, 18-22 mm): at 12 mm the pads squeezed 3 of 8 ground-truth marker grasps out.
+    table_clearance: float = 0.004
     opening_margin: float = 0.02  # pre-grasp opening = object width + this (<= stroke) [m]
     # Never open less than this before descending [m]. Default: the whole stroke, because the
     # shipped model under-predicts grasp widths (median 29 vs 63 px on val) and fingers opened
