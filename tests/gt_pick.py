@@ -35,7 +35,23 @@ def in_container(obj_msg, arm: str, cell: dict) -> bool:
     return abs(p.x - cx) < ix / 2 and abs(p.y - cy) < iy / 2 and cz < p.z < cz + h
 
 
-def _ask(c, obj, seg, category, request_id, depth_msgs, status, mask_pub, grasp_pub, timeout):
+def decoy_grasp(seg, centre, radius_px: int = 30, step_px: int = 80) -> list:
+    """A grasp on bare table next to the target (no object pixel within radius_px): closing
+    there holds nothing."""
+    h, w = seg.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    for ang in np.linspace(0, 2 * np.pi, 16, endpoint=False):
+        x, y = centre[0] + step_px * np.cos(ang), centre[1] + step_px * np.sin(ang)
+        if not (radius_px <= x < w - radius_px and radius_px <= y < h - radius_px):
+            continue
+        disk = (xx - x) ** 2 + (yy - y) ** 2 <= radius_px ** 2
+        if not np.any(seg[disk] > 0):
+            return [x, y, 40.0, 20.0, 0.0, 1.0]
+    raise AssertionError("no bare table next to the target for a decoy grasp")
+
+
+def _ask(c, obj, seg, category, request_id, depth_msgs, status, mask_pub, grasp_pub, timeout,
+         decoy=False):
     depth_msgs.clear()
     c.spin_until(lambda: depth_msgs, 30, "a fresh depth frame")
     frame = depth_msgs[-1]
@@ -48,8 +64,11 @@ def _ask(c, obj, seg, category, request_id, depth_msgs, status, mask_pub, grasp_
     c.spin_for(0.2)
     req = ReferringGrasp(header=frame.header, request_id=request_id,
                          instruction=f"pick the {category}")
-    req.grasps = [Grasp(x=r[0], y=r[1], width=r[2], height=r[3], angle=r[4], quality=1.0)
-                  for r in rects[:5]]
+    rows = [[*r[:5], 1.0] for r in rects[:5]]
+    if decoy:  # best-ranked: a grasp that misses, so the executor must retry with the next
+        rows.insert(0, decoy_grasp(seg, centre))
+    req.grasps = [Grasp(x=r[0], y=r[1], width=r[2], height=r[3], angle=r[4], quality=r[5])
+                  for r in rows]
     grasp_pub.publish(req)
 
     def terminal():
@@ -58,8 +77,10 @@ def _ask(c, obj, seg, category, request_id, depth_msgs, status, mask_pub, grasp_
     return c.spin_until(terminal, timeout, "the pick-and-place to finish")
 
 
-def ground_truth_pick(c, seed: int, category: str, request_id: str, timeout: float = 240):
-    """Run one pick; returns (terminal status, all statuses of it, target uid, objects after)."""
+def ground_truth_pick(c, seed: int, category: str, request_id: str, timeout: float = 240,
+                      decoy: bool = False):
+    """Run one pick; returns (terminal status, all statuses of it, target uid, objects after).
+    ``decoy``: rank a grasp on bare table first (the executor's retry must recover)."""
     reset = c.call(ResetScene, "/sim/reset_scene",
                    ResetScene.Request(seed=seed, num_objects=5, mode="isolated",
                                       categories=[category]))
@@ -83,7 +104,8 @@ def ground_truth_pick(c, seed: int, category: str, request_id: str, timeout: flo
     # moves nothing, so ask again with a newer frame (at most three times).
     for attempt in range(3):
         rid = request_id if attempt == 0 else f"{request_id}-retry{attempt}"
-        final = _ask(c, obj, seg, category, rid, depth_msgs, status, mask_pub, grasp_pub, timeout)
+        final = _ask(c, obj, seg, category, rid, depth_msgs, status, mask_pub, grasp_pub, timeout,
+                     decoy)
         if not final.reason.startswith("depth: no depth frame"):
             break
     request_id = rid

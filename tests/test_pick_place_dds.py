@@ -27,6 +27,7 @@ def system(request):
                  "-p", rate])
     client = RosClient(procs.domain_id)
     client.logs = lambda: "\n".join(procs.log(p)[-3000:] for p in procs.procs)
+    client.rate_hz = hz
     try:
         yield client
     finally:
@@ -44,3 +45,15 @@ def test_ground_truth_grasp_puts_the_box_in_a_container(system):
     assert in_container(moved[target], final.arm, cell), moved[target].pose.position
     others = [o for o in objects if o.uid != target]
     assert not any(in_container(o, a, cell) for o in others for a in ("left", "right"))
+
+
+def test_a_grasp_that_closes_on_nothing_is_retried_with_the_next_grasp(system):
+    if system.rate_hz != 125.0:
+        pytest.skip("the retry does not depend on the stream rate")
+    final, statuses, target, objects = ground_truth_pick(system, 6, "food_box", "gt-decoy",
+                                                         decoy=True)
+    executing = [s.reason for s in statuses if s.phase == TaskStatus.EXECUTING]
+    assert len(executing) == 2 and "attempt 2" in executing[1], (executing, final.reason)
+    assert final.phase == TaskStatus.SUCCEEDED, f"{final.reason}\n{system.logs()}"
+    moved = {o.uid: o for o in objects}
+    assert in_container(moved[target], final.arm, load_world_config())

@@ -84,3 +84,17 @@ def test_pregrasp_opening_is_full_by_default_and_width_based_on_request():
     tight = GripperGeometry(min_pregrasp_opening=0.0)
     assert tight.pregrasp_opening(0.03) == pytest.approx(0.05)  # width + 2 cm
     assert tight.pregrasp_opening(0.2) == pytest.approx(tight.stroke)  # never past the stroke
+
+
+def test_untried_grasps_drops_neighbours_of_failed_grasps_with_the_same_axis():
+    from crog_ros.robot.task import untried_grasps
+
+    g = np.array([[100, 100, 40, 20, 0.0, 0.9],    # failed
+                  [104, 103, 40, 20, 0.1, 0.8],    # 5 px away, 6 deg: the same grasp
+                  [104, 103, 40, 20, 1.2, 0.7],    # same place, turned 69 deg: different
+                  [100, 100, 40, 20, 3.1, 0.6],    # pi - 0.04 rad: the same axis
+                  [130, 100, 40, 20, 0.0, 0.5]])   # 30 px away: different
+    left = untried_grasps(g, [g[0]])
+    np.testing.assert_array_equal(left[:, 5], [0.7, 0.5])
+    assert len(untried_grasps(g, [g[0], g[2], g[4]])) == 0
+    np.testing.assert_array_equal(untried_grasps(g, []), g)

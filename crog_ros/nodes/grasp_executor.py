@@ -42,7 +42,7 @@ from crog_ros.robot import ur5e
 from crog_ros.robot.grasp_pose import GripperGeometry
 from crog_ros.robot.kinematics import ArmKinematics
 from crog_ros.robot.pick_place import PickPlaceConfig, PlanningError, plan_retreat
-from crog_ros.robot.task import ARM_CHOICES, TaskError, plan_task
+from crog_ros.robot.task import ARM_CHOICES, TaskError, plan_task, untried_grasps
 from crog_ros.robot.trajectory import JointLimits, StreamTiming
 from crog_ros.sim.world import load_world_config
 from crog_ros.sync import FrameBuffer, NoFrameError
@@ -83,6 +83,8 @@ def _defaults() -> dict:
         "joint_state_timeout": (0.5, "s; older joint states are stale"),
         "sync_tolerance": (0.05, "s between the grasp's frame and the depth frame"),
         "max_grasps": (5, "ranked grasps tried before giving up"),
+        "grasp_attempts": (2, "picks tried per request: after a blocked descent or an empty "
+                           "close the arm retreats and tries the next different ranked grasp"),
         "frame_buffer": (30, "depth frames and masks kept to match a request's frame"),
         "input_wait": (2.0, "s (wall) a request waits for its camera_info/depth to arrive"),
         "goal_tolerance": (0.01, "rad; a segment is done when every joint is this close to its "
@@ -287,19 +289,39 @@ class GraspExecutorNode(Node):
             raise TaskError("arm", f"{self.params['arm']} arm in protective stop")
         grasps = np.array([[g.x, g.y, g.width, g.height, g.angle, g.quality] for g in req.grasps])
         kins = {a: self.kins[a] for a in allowed}
-        task = plan_task(grasps, depth, mask, camera, self.T_world_cam, kins, q_now,
-                         self.config, self.params["arm"], int(self.params["max_grasps"]))
-        plan = task.plan
-        self._publish_grasp(req, task)
-        ms = plan.planning_time * 1e3
-        self.get_logger().info(f"{req.request_id}: {plan.arm} arm, grasp #{task.rank}, "
-                               f"{plan.duration:.1f} s, planned in {ms:.0f} ms")
-        self._status(req, TaskStatus.EXECUTING, f"grasp #{task.rank}", plan.arm)
-        self._timing = StreamTiming(self._timing.rate_hz)  # a fresh record per task
-        try:
-            self._execute(req, plan)
-        finally:
-            self._log_timing(req)
+        attempts = max(1, int(self.params["grasp_attempts"]))
+        failed, remaining = [], grasps
+        for attempt in range(1, attempts + 1):
+            task = plan_task(remaining, depth, mask, camera, self.T_world_cam, kins, q_now,
+                             self.config, self.params["arm"], int(self.params["max_grasps"]))
+            plan = task.plan
+            self._publish_grasp(req, task)
+            ms = plan.planning_time * 1e3
+            self.get_logger().info(f"{req.request_id}: {plan.arm} arm, grasp #{task.rank}, "
+                                   f"{plan.duration:.1f} s, planned in {ms:.0f} ms")
+            self._status(req, TaskStatus.EXECUTING, f"grasp #{task.rank} (attempt {attempt})",
+                         plan.arm)
+            self._timing = StreamTiming(self._timing.rate_hz)  # a fresh record per task
+            try:
+                self._execute(req, plan)
+                break
+            except TaskError as err:
+                failed.append(remaining[task.rank])
+                remaining = untried_grasps(grasps, failed)
+                # only a grasp that missed may be retried, from the arm's state after retreat
+                if (err.category not in ("grasp", "slip") or attempt == attempts
+                        or not len(remaining) or self._stopped[plan.arm]
+                        or self._halt.is_set()):
+                    if attempt == 1:
+                        raise
+                    detail = str(err).split(": ", 1)[-1]
+                    raise TaskError(err.category, f"{detail} (attempt {attempt})") from err
+                self.get_logger().warn(f"{req.request_id}: attempt {attempt} failed ({err}); "
+                                       f"trying the next different grasp")
+                q_now = {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
+                         for a in self.arms}
+            finally:
+                self._log_timing(req)
         self._status(req, TaskStatus.SUCCEEDED, "object released over the container", plan.arm)
 
     def _execute(self, req, plan):

@@ -74,3 +74,19 @@ def plan_task(grasps: np.ndarray, depth: np.ndarray, mask: np.ndarray | None,
     if width_errors:
         raise TaskError("grasp", "; ".join(width_errors + depth_errors))
     raise TaskError("depth", "; ".join(depth_errors))
+
+
+def untried_grasps(grasps: np.ndarray, failed: list, min_distance_px: float = 10.0,
+                   min_angle: float = np.radians(20.0)) -> np.ndarray:
+    """The ranked grasps (rows ``[cx, cy, w, h, angle, quality]``) that differ from every failed
+    one: centre at least ``min_distance_px`` away, or opening axis turned by ``min_angle``
+    (mod pi). A neighbouring peak of a grasp whose descent was blocked would be blocked too."""
+    grasps = np.asarray(grasps, float).reshape(-1, 6)
+    keep = np.ones(len(grasps), bool)
+    for f in failed:
+        f = np.asarray(f, float)
+        near = np.hypot(grasps[:, 0] - f[0], grasps[:, 1] - f[1]) < min_distance_px
+        turn = np.abs((grasps[:, 4] - f[4] + np.pi / 2) % np.pi - np.pi / 2)
+        keep &= ~(near & (turn < min_angle))
+    return grasps[keep]
+
