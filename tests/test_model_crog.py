@@ -316,3 +316,19 @@ def test_spatial_and_instance_priors_add_heads_and_start_as_the_category_prior()
     assert parts["aux"] == pytest.approx(float(ref), rel=1e-5)
     with pytest.raises(ValueError, match="category_prior"):
         MultiTaskProjector(16, 16, (8, 4), skip=(8, 4, 8, 8), context_channels=9)
+
+
+def test_parse_setting_types_preset_overrides():
+    from crog_ros.model.presets import parse_setting
+
+    assert parse_setting("instance_prior=false") == ("instance_prior", False)
+    assert parse_setting("aux_weight=0.25") == ("aux_weight", 0.25)
+    assert parse_setting("kernel_init_std=0.02") == ("kernel_init_std", 0.02)
+    assert parse_setting(" epochs = 3") == ("epochs", 3)
+    cfg = get_preset("crog-cpu", **dict([parse_setting("spatial_prior=0")]))
+    assert cfg.spatial_prior is False and cfg.instance_prior is True
+    for bad, match in (("instance_prior=maybe", "not a bool"), ("epochs=2.5", "not a int"),
+                       ("no_such_field=1", "config field"), ("epochs", "KEY=VALUE"),
+                       ("milestones=3", "only bool"), ("name=x", "config field")):
+        with pytest.raises(ValueError, match=match):
+            parse_setting(bad)

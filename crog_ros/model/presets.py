@@ -238,6 +238,31 @@ def preset_names() -> list[str]:
     return list(PRESETS)
 
 
+def parse_setting(item: str) -> tuple[str, object]:
+    """``"KEY=VALUE"`` for a bool / int / float / str field of CROGConfig -> (key, typed value)."""
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    types = {f.name: str(f.type) for f in fields(CROGConfig)}  # annotations are strings here
+    if not sep or key not in types or key == "name":
+        raise ValueError(f"--set wants KEY=VALUE with KEY a config field, got {item!r}")
+    kind = types[key].replace(" | None", "")
+    text = text.strip()
+    try:
+        if kind == "bool":
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError("use true or false")
+            return key, text.lower() in ("true", "1")
+        if kind == "float":
+            return key, float(text)
+        if kind == "int":
+            return key, int(text)
+        if kind == "str":
+            return key, text
+    except ValueError as err:
+        raise ValueError(f"--set {key}: {text!r} is not a {kind} ({err})") from err
+    raise ValueError(f"--set {key}: only bool, int, float and str fields can be set ({kind})")
+
+
 def get_preset(name: str, **overrides) -> CROGConfig:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; choose from {preset_names()}")

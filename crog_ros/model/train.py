@@ -33,7 +33,7 @@ import torch.distributed as dist
 
 from .checkpoint import load_checkpoint, load_weights_strict, save_checkpoint
 from .crog import CROG, count_parameters
-from .presets import DEFAULT_PRESET, CROGConfig, get_preset, preset_names
+from .presets import DEFAULT_PRESET, CROGConfig, get_preset, parse_setting, preset_names
 from .transforms import (
     CROGTrainDataset,
     SceneBatchSampler,
@@ -548,6 +548,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="weight of the auxiliary category losses (0 = off; default: preset)")
     p.add_argument("--no-category-prior", action="store_true",
                    help="ablation: the auxiliary heads do not feed the projector")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a bool/int/float preset field, e.g. instance_prior=false "
+                        "(repeatable)")
     p.add_argument("--train-samples", type=int, default=None, help="use a subset of train")
     p.add_argument("--val-samples", type=int, default=300,
                    help="validation subset size (evenly spaced; 0 = no validation)")
@@ -581,6 +584,7 @@ def run(args) -> int:
         overrides["aux_weight"] = args.aux_weight
     if args.no_category_prior:
         overrides["category_prior"] = False
+    overrides.update(parse_setting(item) for item in args.set)
     cfg = get_preset(args.preset, **overrides)
     epochs = args.epochs if args.epochs is not None else cfg.epochs
     batch = args.batch_size if args.batch_size is not None else cfg.batch_size
