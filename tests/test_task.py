@@ -64,7 +64,8 @@ def test_failures_are_categorised(setup):
     holes = np.zeros_like(depth)
     with pytest.raises(TaskError, match="^depth: .*no valid depth"):
         plan_task(grasp_at(cam, [0.0, 0.0, 0.05]), holes, None, cam, T_WORLD_CAM, kins, q, cfg)
-    with pytest.raises(TaskError, match="^grasp: .*wider than the 85 mm stroke"):
+    with pytest.raises(TaskError,
+                       match=r"^grasp: .*wider than the 85 mm stroke \(\+ 15 mm tolerance\)"):
         plan_task(grasp_at(cam, [0.0, 0.0, 0.05], width_px=400.0), depth, None, cam,
                   T_WORLD_CAM, kins, q, cfg)
     # 0.94 m from the left arm's base: beyond a UR5e's reach
@@ -98,3 +99,22 @@ def test_untried_grasps_drops_neighbours_of_failed_grasps_with_the_same_axis():
     np.testing.assert_array_equal(left[:, 5], [0.7, 0.5])
     assert len(untried_grasps(g, [g[0], g[2], g[4]])) == 0
     np.testing.assert_array_equal(untried_grasps(g, []), g)
+
+
+def test_a_rectangle_slightly_wider_than_the_stroke_is_planned_within_the_tolerance(setup):
+    import dataclasses
+
+    from crog_ros.robot.grasp_pose import GripperGeometry
+
+    cam, kins, q, cfg = setup
+    depth = table_depth(cam)
+    probe = plan_task(grasp_at(cam, [-0.15, 0.0, 0.05]), depth, None, cam, T_WORLD_CAM, kins, q,
+                      cfg)
+    px_per_m = 40.0 / probe.grasp.opening_m
+    wide = grasp_at(cam, [-0.15, 0.0, 0.05], width_px=0.093 * px_per_m)  # 93 mm rectangle
+    task = plan_task(wide, depth, None, cam, T_WORLD_CAM, kins, q, cfg)
+    assert task.grasp.opening_m == pytest.approx(0.093, abs=0.002)
+    assert cfg.gripper.pregrasp_opening(task.grasp.opening_m) == pytest.approx(0.085)
+    strict = dataclasses.replace(cfg, gripper=GripperGeometry(width_tolerance=0.0))
+    with pytest.raises(TaskError, match="93 mm wider than the 85 mm stroke"):
+        plan_task(wide, depth, None, cam, T_WORLD_CAM, kins, q, strict)

@@ -67,6 +67,8 @@ def _defaults() -> dict:
         "finger_depth": (grip.finger_depth, "m, fingertips below the object's top at the grasp"),
         "table_clearance": (grip.table_clearance, "m, fingertips never lower than the table + "
                             "this at the grasp"),
+        "width_tolerance": (grip.width_tolerance, "m, a grasp rectangle may be this much wider "
+                            "than the stroke (its object still fits)"),
         "tcp_offset": (grip.tcp_offset, "m, tool0 -> fingertip centre along tool0 z"),
         "min_pregrasp_opening": (grip.min_pregrasp_opening,
                                  "m, the gripper opens at least this much before descending "
@@ -121,6 +123,7 @@ class GraspExecutorNode(Node):
         gripper = GripperGeometry(stroke=float(p["gripper_stroke"]),
                                   finger_depth=float(p["finger_depth"]),
                                   table_clearance=float(p["table_clearance"]),
+                                  width_tolerance=float(p["width_tolerance"]),
                                   tcp_offset=float(p["tcp_offset"]),
                                   min_pregrasp_opening=float(p["min_pregrasp_opening"]))
         self.config = PickPlaceConfig(

@@ -30,6 +30,13 @@ class GripperGeometry:
     # trust, in clutter where a fully open gripper would touch the neighbours.
     min_pregrasp_opening: float = DEFAULT_GRIPPER.stroke
     min_holding_opening: float = 0.004  # fingers closed closer than this = nothing held [m]
+    # A rectangle's width is a gripper opening (annotated: object + 5 mm per side), and a
+    # model's widths scatter around it: one up to this much wider than the stroke still fits
+    # its object (the gripper opens fully); 0 = reject anything wider than the stroke [m].
+    width_tolerance: float = 0.015
+
+    def fits(self, opening_m: float) -> bool:
+        return opening_m <= self.stroke + self.width_tolerance
 
     def pregrasp_opening(self, width_m: float) -> float:
         wanted = max(width_m + self.opening_margin, self.min_pregrasp_opening)

@@ -58,9 +58,11 @@ def plan_task(grasps: np.ndarray, depth: np.ndarray, mask: np.ndarray | None,
         except GraspProjectionError as err:
             depth_errors.append(f"#{rank}: {err}")
             continue
-        if pose.opening_m > config.gripper.stroke:
-            width_errors.append(f"#{rank}: object {pose.opening_m * 1e3:.0f} mm wider than the "
-                               f"{config.gripper.stroke * 1e3:.0f} mm stroke")
+        if not config.gripper.fits(pose.opening_m):
+            grip = config.gripper
+            width_errors.append(f"#{rank}: grasp {pose.opening_m * 1e3:.0f} mm wider than the "
+                               f"{grip.stroke * 1e3:.0f} mm stroke (+ "
+                               f"{grip.width_tolerance * 1e3:.0f} mm tolerance)")
             continue
         try:
             plan = choose_arm(kins, q_currents, pose, config, arms)
