@@ -27,7 +27,6 @@ def system(request):
                  "-p", rate])
     client = RosClient(procs.domain_id)
     client.logs = lambda: "\n".join(procs.log(p)[-3000:] for p in procs.procs)
-    client.rate_hz = hz
     try:
         yield client
     finally:
@@ -48,8 +47,6 @@ def test_ground_truth_grasp_puts_the_box_in_a_container(system):
 
 
 def test_a_grasp_that_closes_on_nothing_is_retried_with_the_next_grasp(system):
-    if system.rate_hz != 125.0:
-        pytest.skip("the retry does not depend on the stream rate")
     final, statuses, target, objects = ground_truth_pick(system, 6, "food_box", "gt-decoy",
                                                          decoy=True)
     executing = [s.reason for s in statuses if s.phase == TaskStatus.EXECUTING]

@@ -285,18 +285,24 @@ class GraspExecutorNode(Node):
         except TaskError:
             mask = None  # the grasp rectangle alone then gives the depth
         max_age = float(self.params["joint_state_timeout"])
-        q_now = {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
-                 for a in self.arms}
+        q_now = self._joints_now(max_age)
         allowed = [a for a in self.arms if not self._stopped[a]]
         if not allowed or (self.params["arm"] != "auto" and self.params["arm"] not in allowed):
             raise TaskError("arm", f"{self.params['arm']} arm in protective stop")
         grasps = np.array([[g.x, g.y, g.width, g.height, g.angle, g.quality] for g in req.grasps])
         kins = {a: self.kins[a] for a in allowed}
         attempts = max(1, int(self.params["grasp_attempts"]))
-        failed, remaining = [], grasps
+        failed, miss = [], None  # grasps that missed, and the last miss
         for attempt in range(1, attempts + 1):
-            task = plan_task(remaining, depth, mask, camera, self.T_world_cam, kins, q_now,
-                             self.config, self.params["arm"], int(self.params["max_grasps"]))
+            remaining = untried_grasps(grasps, failed)
+            try:
+                task = plan_task(remaining, depth, mask, camera, self.T_world_cam, kins, q_now,
+                                 self.config, self.params["arm"], int(self.params["max_grasps"]))
+            except TaskError as err:
+                if miss is None:
+                    raise
+                raise TaskError(miss.category, f"{miss.detail} (attempt {attempt - 1}; no other "
+                                f"grasp to try: {err})") from err
             plan = task.plan
             self._publish_grasp(req, task)
             ms = plan.planning_time * 1e3
@@ -309,23 +315,25 @@ class GraspExecutorNode(Node):
                 self._execute(req, plan)
                 break
             except TaskError as err:
+                # only a grasp that missed is retried, planned from the arm's state after retreat
+                retry = (err.category in ("grasp", "slip") and attempt < attempts
+                         and not self._stopped[plan.arm] and not self._halt.is_set())
+                if not retry and attempt == 1:
+                    raise
+                if not retry:
+                    raise TaskError(err.category, f"{err.detail} (attempt {attempt})") from err
                 failed.append(remaining[task.rank])
-                remaining = untried_grasps(grasps, failed)
-                # only a grasp that missed may be retried, from the arm's state after retreat
-                if (err.category not in ("grasp", "slip") or attempt == attempts
-                        or not len(remaining) or self._stopped[plan.arm]
-                        or self._halt.is_set()):
-                    if attempt == 1:
-                        raise
-                    detail = str(err).split(": ", 1)[-1]
-                    raise TaskError(err.category, f"{detail} (attempt {attempt})") from err
+                miss = err
                 self.get_logger().warn(f"{req.request_id}: attempt {attempt} failed ({err}); "
                                        f"trying the next different grasp")
-                q_now = {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
-                         for a in self.arms}
+                q_now = self._joints_now(max_age)
             finally:
                 self._log_timing(req)
         self._status(req, TaskStatus.SUCCEEDED, "object released over the container", plan.arm)
+
+    def _joints_now(self, max_age: float) -> dict:
+        return {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
+                for a in self.arms}
 
     def _execute(self, req, plan):
         """Run the plan; after a failure mid-pick, open and retreat home before reporting it."""

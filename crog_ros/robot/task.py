@@ -28,6 +28,7 @@ class TaskError(RuntimeError):
     def __init__(self, category: str, detail: str):
         super().__init__(f"{category}: {detail}")
         self.category = category
+        self.detail = detail
 
 
 @dataclass
