@@ -9,11 +9,12 @@ import importlib
 import sys
 
 # Modules providing add_parser(subparsers), each adding its subcommand with `func` set:
-# crog data | train | evaluate | predict.
+# crog data | train | evaluate | fit-selector | predict.
 SUBCOMMAND_MODULES = (
     "crog_ros.data.cli",
     "crog_ros.model.train",
     "crog_ros.model.evaluate",
+    "crog_ros.model.fit_selector",
     "crog_ros.model.predict",
 )
 

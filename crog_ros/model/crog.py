@@ -23,8 +23,13 @@ from crog_ros.data.ocid import IGNORE_CLASS
 
 from .clip import CLIP
 from .presets import CROGConfig
+from .selector import ObjectSelector
 
 MAP_NAMES = ("mask", "qua", "sin", "cos", "wid")
+SELECTOR_INPUTS = ("category", "instance", "anchor", "selector_text")
+"""Eval outputs the object selector reads, passed through ``activate`` as they are: stride-8
+probability maps of the auxiliary heads, P(pixel is of the named category / the named instance
+/ the relation's anchor category), and the selector's (B, 1, hidden) expression summary."""
 GRASP_REGION_QUA = 0.5
 """qua target at and above which a pixel is inside a drawn grasp region (qua = blurred 0/1)."""
 
@@ -346,6 +351,11 @@ class CROG(nn.Module):
         self.proj = MultiTaskProjector(cfg.embed_dim, cfg.vis_dim, cfg.proj_dims,
                                        len(self.map_names), skip=skip, prior=self.use_prior,
                                        context_channels=context)
+        self.selector = None
+        if cfg.object_selector:
+            if not self.use_prior:
+                raise ValueError("object_selector needs category_prior (its match maps)")
+            self.selector = ObjectSelector(cfg.vocab_size, cfg.selector_embed, cfg.selector_hidden)
         if cfg.kernel_init_std is not None:
             nn.init.normal_(self.proj.txt.weight, std=cfg.kernel_init_std)
             nn.init.zeros_(self.proj.txt.bias)
@@ -392,6 +402,13 @@ class CROG(nn.Module):
             aux_anchor = self.aux["anchor"](state)
             anchor = (sem_p[:, 1:] * aux_anchor.softmax(1)[:, 1:, None, None]).sum(1, keepdim=True)
             context.append(spatial_features(prior, anchor))
+        maps = {}  # stride-8 match maps the object selector reads (eval only)
+        if self.use_prior and not self.training:
+            maps["category"] = prior
+            if self.use_instances:
+                maps["instance"] = context[0]
+            if self.use_spatial:
+                maps["anchor"] = anchor
         if context:
             prior = torch.cat([prior, *context], 1)
         fq = self.neck(feats, state)
@@ -399,6 +416,10 @@ class CROG(nn.Module):
             fq = self.decoder(fq, words, pad_mask)
         out = self.proj(fq, state, skips, prior)
         outputs = {name: out[:, i : i + 1] for i, name in enumerate(self.map_names)}
+        outputs.update(maps)
+        if self.selector is not None and not self.training:
+            # (B, 1, hidden): one "channel" like the maps, so callers slice all outputs alike
+            outputs["selector_text"] = self.selector.encode_text(tokens)[:, None]
         if aux_sem is not None and self.training:
             outputs["aux_sem"] = aux_sem
             outputs["aux_txt"] = aux_txt
@@ -504,6 +525,9 @@ class CROG(nn.Module):
                 outputs["wid"].clamp(0, 1)
             act["sin"] = outputs["sin"]
             act["cos"] = outputs["cos"]
+        for name in SELECTOR_INPUTS:
+            if name in outputs:
+                act[name] = outputs[name]
         return act
 
     def param_groups(self, lr: float, backbone_mult: float) -> list[dict]:

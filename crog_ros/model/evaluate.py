@@ -62,7 +62,8 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
             maps = {k: v[j] for k, v in act.items()}
             mask, _, grasps, score = postprocess(maps, out_aff, shape, cfg,
                                                  top_k=J_ANY_MAX_GRASPS,
-                                                 single_object=single_object)
+                                                 single_object=single_object,
+                                                 selector=getattr(model, "selector", None))
             gt = ds.gt_mask(i)
             iou = mask_iou(mask, gt)
             j1 = ja = None
@@ -234,5 +235,6 @@ def _mask_for(model, cfg, ds, i, device, single_object=True):
                                items["tokens"].to(device), items["image_index"].to(device)))
     maps = {k: v[0, 0].float().cpu().numpy() for k, v in act.items()}
     mask, _, _, _ = postprocess(maps, output_affine(ds.affines[i][0], cfg.out_stride),
-                                ds.mask_shapes[i], cfg, single_object=single_object)
+                                ds.mask_shapes[i], cfg, single_object=single_object,
+                                selector=getattr(model, "selector", None))
     return mask

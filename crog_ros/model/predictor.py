@@ -14,6 +14,10 @@ Post-processing (:func:`postprocess`), shared with evaluation:
    (0.4; crog-cpu 0.2), width = 100 * wid, height 20) -> rows ``[cx, cy, w, h, angle, quality]``
    best first.
 4. grounding score = mean mask probability inside the predicted mask (max probability if empty).
+
+With an object selector in the checkpoint (``cfg.object_selector``), step 1 starts from the
+stride-4 probability gated to the object the selector picks (model/selector.py), which is also
+what the grounding score reads.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ import torch
 from crog_ros import grasp as G
 
 from .presets import CROGConfig
+from .selector import ObjectSelector, select_object
 from .tokenizer import TruncationWarning, tokenize_with_flags
 from .transforms import (
     CLIP_MEAN,
@@ -76,15 +81,20 @@ def keep_best_component(mask: np.ndarray, prob: np.ndarray) -> np.ndarray:
 
 def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[int, int],
                 cfg: CROGConfig, top_k: int | None = 5, gate_px: int = GATE_PX,
-                single_object: bool = True,
+                single_object: bool = True, selector: ObjectSelector | None = None,
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Activated stride-4 maps (each (h, w) float32) -> (mask, mask_prob, grasps, score).
 
     ``single_object`` (default) keeps only the mask's most probable connected part, and grasps
     are decoded on it alone; False gives the paper's decoding (every pixel over the threshold).
+    ``selector`` (with ``single_object``): the object selector picks the part first, and the
+    mask probability is gated to it (model/selector.py).
     """
     h, w = shape
-    prob = unwarp_map(act["mask"], out_aff, shape, cv2.INTER_LINEAR)
+    stride4 = act["mask"]
+    if selector is not None and single_object:
+        stride4 = select_object(act, selector)
+    prob = unwarp_map(stride4, out_aff, shape, cv2.INTER_LINEAR)
     np.clip(prob, 0.0, 1.0, out=prob)
     mask = prob > cfg.mask_threshold
     if single_object and mask.any():
@@ -197,6 +207,7 @@ class Predictor:
         act, cut = self.raw_maps(rgb, text)
         _, out_aff = self._affine(*rgb.shape[:2])
         mask, prob, grasps, score = postprocess(act, out_aff, rgb.shape[:2], self.cfg, top_k,
-                                                single_object=self.single_object)
+                                                single_object=self.single_object,
+                                                selector=getattr(self.model, "selector", None))
         return Prediction(mask=mask, mask_prob=prob, grasps=grasps, score=score, truncated=cut,
                           text=text)

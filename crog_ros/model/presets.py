@@ -88,6 +88,13 @@ class CROGConfig:
     # instances of one category apart ("the key lime", "the red marker").
     instance_prior: bool = False
     aux_instances: int = 0
+    # crog-cpu addition (False = the paper's decoding): an object selector (model/selector.py)
+    # picks which connected part of the mask probability the expression means, from where the
+    # parts lie among each other and relative to the anchor; fitted after the network on its
+    # frozen outputs (`crog fit-selector`), which switches this on in the checkpoint it writes.
+    object_selector: bool = False
+    selector_embed: int = 64
+    selector_hidden: int = 128
     # std of the text->kernel Linear's initial weights (None = PyTorch default, as CRIS); a small
     # value starts every output map near 0 when training from random initialisation
     kernel_init_std: float | None = None

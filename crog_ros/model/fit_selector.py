@@ -1,0 +1,207 @@
+"""`crog fit-selector`: fit the object selector (model/selector.py) on a trained network.
+
+The network is frozen; one pass over the train and val splits collects, per expression, the
+candidate parts of its mask probability, their features, each one's IoU with the ground-truth
+mask (stride 4), and the expression's tokens. The selector is trained by cross-entropy
+against the best-overlapping candidate (expressions whose best candidate has IoU below
+``MIN_LABEL_IOU`` teach nothing and are left out); the epoch with the best validation
+selection accuracy is kept and written, with the network, as a new checkpoint that has
+``object_selector`` switched on.
+
+    crog fit-selector --checkpoint runs/crog_cpu_stage4/best.pt --data data/synth \\
+        --out runs/crog_cpu_selector/best.pt
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .selector import MAX_CANDIDATES, NUM_FEATURES, ObjectSelector, candidate_features, candidates
+
+MIN_LABEL_IOU = 0.3
+log = logging.getLogger(__name__)
+
+
+@torch.inference_mode()
+def collect(model, ds, batch_size: int = 16, progress: bool = True) -> dict[str, np.ndarray]:
+    """Candidates of the frozen ``model`` on every expression of the CROGTrainDataset ``ds``:
+    ``feats`` (N, K, F), ``valid`` (N, K), ``iou`` (N, K), ``tokens`` (N, L), ``family`` (N,)."""
+    from .transforms import CROGTrainDataset, normalize_batch
+
+    model.eval()
+    n, k = len(ds), MAX_CANDIDATES
+    out = {"feats": np.zeros((n, k, NUM_FEATURES), np.float32), "valid": np.zeros((n, k), bool),
+           "iou": np.zeros((n, k), np.float32), "family": np.asarray(ds.families, dtype=str),
+           "tokens": np.asarray(ds.tokens, np.int64)}
+    starts = range(0, n, batch_size)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc="selector candidates", unit="batch", leave=False)
+    for s in starts:
+        items = CROGTrainDataset.collate([ds[i] for i in range(s, min(s + batch_size, n))])
+        act = model.activate(model(normalize_batch(items["image"]), items["tokens"],
+                                   items["image_index"]))
+        maps = {name: v.float().numpy()[:, 0] for name, v in act.items()
+                if name in ("mask", "category", "instance", "anchor")}
+        gt = items["targets"][:, 0].numpy() > 127  # quantised stride-4 mask
+        for j, i in enumerate(items["index"].tolist()):
+            parts = candidates(maps["mask"][j])
+            if not parts:
+                continue
+            m = len(parts)
+            out["feats"][i, :m] = candidate_features(parts, {k_: v[j] for k_, v in maps.items()})
+            out["valid"][i, :m] = True
+            for c, p in enumerate(parts):
+                union = np.logical_or(p, gt[j]).sum()
+                out["iou"][i, c] = np.logical_and(p, gt[j]).sum() / union if union else 0.0
+    return out
+
+
+def _labelled(data: dict) -> np.ndarray:
+    """Indices of expressions with >= 2 candidates whose best one overlaps the ground truth."""
+    return np.flatnonzero((data["valid"].sum(1) >= 2) & (data["iou"].max(1) >= MIN_LABEL_IOU))
+
+
+def selection_stats(selector: ObjectSelector, data: dict) -> dict:
+    """Selection accuracy (picked = best-overlapping candidate) on labelled expressions and the
+    mean IoU of the picked candidate over all expressions with candidates, per family,
+    against the network's own choice (the candidate of highest mean probability)."""
+    idx = np.flatnonzero(data["valid"].any(1))
+    with torch.no_grad():
+        logits = _logits(selector, data, idx)
+    picked = logits.argmax(1).numpy()
+    own = np.where(data["valid"][idx], data["feats"][idx, :, 0], -1.0).argmax(1)
+    rows = np.arange(len(idx))
+    iou_sel, iou_own = data["iou"][idx][rows, picked], data["iou"][idx][rows, own]
+    best = data["iou"][idx].argmax(1)
+    lab = np.isin(idx, _labelled(data))
+    stats = {}
+    fams = data["family"][idx].astype(str).tolist()
+    fams = np.asarray(fams, dtype=object)
+    for fam in ["all", *sorted(set(fams.tolist()))]:
+        sel = np.ones(len(idx), bool) if fam == "all" else fams == fam
+        both = sel & lab
+        stats[fam] = {
+            "expressions": int(sel.sum()), "ambiguous": int(both.sum()),
+            "accuracy": round(100 * float((picked[both] == best[both]).mean()), 1)
+            if both.any() else None,
+            "network_accuracy": round(100 * float((own[both] == best[both]).mean()), 1)
+            if both.any() else None,
+            "candidate_iou": round(100 * float(iou_sel[sel].mean()), 1),
+            "network_candidate_iou": round(100 * float(iou_own[sel].mean()), 1)}
+    return stats
+
+
+def _logits(selector, data, idx) -> torch.Tensor:
+    text = selector.encode_text(torch.from_numpy(data["tokens"][idx]))
+    return selector(text, torch.from_numpy(data["feats"][idx]),
+                    torch.from_numpy(data["valid"][idx]))
+
+
+def fit(selector: ObjectSelector, train: dict, val: dict, epochs: int = 60, lr: float = 2e-3,
+        batch_size: int = 256, seed: int = 0, progress: bool = True) -> list[dict]:
+    """Train in place; keeps the weights of the epoch with the best val accuracy. Returns the
+    per-epoch history."""
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    idx = _labelled(train)
+    if not len(idx):
+        raise ValueError("no training expression has two candidates that one of overlaps the "
+                         "ground truth: nothing to fit the selector on")
+    target = torch.from_numpy(train["iou"].argmax(1))
+    opt = torch.optim.Adam(selector.parameters(), lr=lr, weight_decay=1e-4)
+    history, best, best_state = [], -1.0, None
+    epochs_it = range(1, epochs + 1)
+    if progress:
+        from tqdm import tqdm
+
+        epochs_it = tqdm(epochs_it, desc="fit selector", unit="epoch", leave=False)
+    for epoch in epochs_it:
+        selector.train()
+        total = 0.0
+        order = rng.permutation(idx)
+        for s in range(0, len(order), batch_size):
+            b = order[s : s + batch_size]
+            loss = F.cross_entropy(_logits(selector, train, b), target[b])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += loss.item() * len(b)
+        selector.eval()
+        acc = selection_stats(selector, val)["all"]["accuracy"] or 0.0
+        history.append({"epoch": epoch, "loss": round(total / len(idx), 4), "val_accuracy": acc})
+        if acc > best:
+            best = acc
+            best_state = {k: v.detach().clone() for k, v in selector.state_dict().items()}
+    selector.load_state_dict(best_state)
+    selector.eval()
+    return history
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("fit-selector", help="fit the object selector on a trained "
+                              "network (writes a new checkpoint)", description=__doc__,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", default=None, help="trained network (default: the shipped "
+                   "model)")
+    p.add_argument("--data", required=True, help="OCID-VLG-format dataset root")
+    p.add_argument("--version", default="multiple")
+    p.add_argument("--out", required=True, help="checkpoint to write")
+    p.add_argument("--epochs", type=int, default=60)
+    p.add_argument("--lr", type=float, default=2e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-samples", type=int, default=None, help="per split (evenly spaced)")
+    p.add_argument("--batch-size", type=int, default=16, help="network forward batch")
+    p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    p.add_argument("--cache-dir", default=None)
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args) -> int:
+    from .checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+    from .crog import CROG
+    from .predictor import default_checkpoint_path
+    from .train import open_split
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    t0 = time.time()
+    path = Path(args.checkpoint) if args.checkpoint else default_checkpoint_path()
+    net, cfg, _ = model_from_checkpoint(path)
+    if not (net.use_prior and net.use_spatial):
+        raise ValueError(f"{path}: the selector reads the category and anchor maps; preset "
+                         f"{cfg.name!r} has no category_prior / spatial_prior")
+    splits = {}
+    for split in ("train", "val"):
+        ds = open_split(args.data, split, args.version, cfg, keep_eval=split == "val",
+                        max_samples=args.max_samples, cache_dir=args.cache_dir)
+        splits[split] = collect(net, ds, args.batch_size)
+    cfg = dataclasses.replace(cfg, object_selector=True)
+    model = CROG(cfg)
+    missing = model.load_state_dict(net.state_dict(), strict=False).missing_keys
+    if any(not k.startswith("selector.") for k in missing):
+        raise RuntimeError(f"network weights did not carry over: {missing[:3]}")
+    history = fit(model.selector, splits["train"], splits["val"], args.epochs, args.lr,
+                  seed=args.seed)
+    stats = selection_stats(model.selector, splits["val"])
+    raw = load_checkpoint(path)
+    recipe = dict(raw.get("data_recipe") or {})
+    recipe["selector"] = {"network": str(path), "epochs": args.epochs, "lr": args.lr,
+                          "seed": args.seed, "max_samples": args.max_samples,
+                          "train_labelled": int(len(_labelled(splits["train"])))}
+    metrics = {"selector_val": stats, "selector_history": history}
+    save_checkpoint(args.out, model, cfg, data_recipe=recipe, metrics=metrics,
+                    epoch=raw.get("epoch"), half=True)
+    print(json.dumps({"out": args.out, "val": stats, "seconds": round(time.time() - t0, 1)},
+                     indent=2))
+    return 0

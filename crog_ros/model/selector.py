@@ -1,0 +1,190 @@
+"""Object selector: pick which object of the named category the expression means.
+
+The CROG network finds the named category well but, trained from scratch on a few thousand
+scenes, it does not learn to compare objects: for "the bowl left of the cup" or "the
+leftmost bowl" its mask lights every bowl, and keeping the most probable part is a guess among
+them (session-3 diagnosis: 96 % of masks on the right category, relation and location at
+chance among same-category objects). The selector makes that comparison explicit:
+
+1. candidates = connected parts of the stride-4 mask probability above ``CANDIDATE_THRESHOLD``
+   (low, so an object the network ranked second is still a candidate), largest first, at most
+   ``MAX_CANDIDATES``;
+2. per candidate, :data:`FEATURES` (below): how strongly the network and its category /
+   instance heads back it, where it lies (and where among the candidates: extremes for
+   "leftmost", "closest"), and where it lies relative to the anchor the anchor head found
+   ("left of the cup", "on the box");
+3. a small MLP scores each candidate from its features and an attention-pooled summary of the
+   expression's tokens; the best-scoring candidate gates the mask probability.
+
+It is trained after the network, on the frozen network's outputs (``crog fit-selector``), by
+cross-entropy over the candidates against the one that overlaps the ground-truth mask best.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+CANDIDATE_THRESHOLD = 0.1
+MAX_CANDIDATES = 8
+ANCHOR_THRESHOLD = 0.5
+FEATURES = (
+    "mean_prob", "max_prob", "mean_prob_rel", "log_area_rel", "category", "instance",
+    "cx", "cy", "bottom", "from_left", "from_right", "from_top", "from_bottom",
+    "rank_x", "rank_y", "anchor_found", "anchor_dx", "anchor_dy", "anchor_dist",
+    "anchor_cos", "anchor_sin", "bottom_minus_anchor", "x_overlap",
+)
+NUM_FEATURES = len(FEATURES)
+
+
+def candidates(prob: np.ndarray, threshold: float = CANDIDATE_THRESHOLD,
+               max_candidates: int = MAX_CANDIDATES) -> list[np.ndarray]:
+    """Connected parts (8-connected) of ``prob > threshold``, largest first."""
+    n, labels = cv2.connectedComponents((prob > threshold).astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return []
+    area = np.bincount(labels.ravel(), minlength=n)[1:]
+    order = np.argsort(-area, kind="stable")[:max_candidates] + 1
+    return [labels == k for k in order]
+
+
+def _upsample(m: np.ndarray | None, shape) -> np.ndarray | None:
+    if m is None:
+        return None
+    if m.shape == tuple(shape):
+        return m
+    return cv2.resize(m, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def _anchor_box(anchor: np.ndarray | None):
+    """(found, centre x, centre y, top y, x0, x1) of the anchor map's most massive part, in
+    grid units (0..1); found = 0 when no pixel reaches ANCHOR_THRESHOLD."""
+    if anchor is None or anchor.max(initial=0.0) < ANCHOR_THRESHOLD:
+        return None
+    parts = candidates(anchor, ANCHOR_THRESHOLD, MAX_CANDIDATES)
+    part = max(parts, key=lambda p: float(anchor[p].sum()))
+    h, w = anchor.shape
+    ys, xs = np.nonzero(part)
+    wts = anchor[ys, xs]
+    return (float((xs * wts).sum() / wts.sum()) / w, float((ys * wts).sum() / wts.sum()) / h,
+            ys.min() / h, xs.min() / w, (xs.max() + 1) / w)
+
+
+def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray]) -> np.ndarray:
+    """(K, NUM_FEATURES) float32 for the candidate ``parts`` of the stride-4 ``maps["mask"]``;
+    ``maps`` may hold the stride-8 "category", "instance" and "anchor" match maps."""
+    prob = maps["mask"]
+    h, w = prob.shape
+    k = len(parts)
+    out = np.zeros((k, NUM_FEATURES), np.float32)
+    if not k:
+        return out
+    extra = {name: _upsample(maps.get(name), prob.shape) for name in
+             ("category", "instance", "anchor")}
+    rows = []
+    for p in parts:
+        ys, xs = np.nonzero(p)
+        v = prob[ys, xs]
+        rows.append(dict(
+            mean_prob=v.mean(), max_prob=v.max(), area=float(len(v)),
+            category=extra["category"][ys, xs].mean() if extra["category"] is not None else 0.0,
+            instance=extra["instance"][ys, xs].mean() if extra["instance"] is not None else 0.0,
+            cx=(xs * v).sum() / v.sum() / w, cy=(ys * v).sum() / v.sum() / h,
+            bottom=(ys.max() + 1) / h, x0=xs.min() / w, x1=(xs.max() + 1) / w))
+    cx = np.array([r["cx"] for r in rows])
+    cy = np.array([r["cy"] for r in rows])
+    best_mean = max(r["mean_prob"] for r in rows)
+    max_area = max(r["area"] for r in rows)
+    rank_x = np.argsort(np.argsort(cx)) / max(k - 1, 1)
+    rank_y = np.argsort(np.argsort(cy)) / max(k - 1, 1)
+    anchor = _anchor_box(extra["anchor"])
+    for i, r in enumerate(rows):
+        f = dict(mean_prob=r["mean_prob"], max_prob=r["max_prob"],
+                 mean_prob_rel=r["mean_prob"] / best_mean,
+                 log_area_rel=np.log(r["area"] / max_area), category=r["category"],
+                 instance=r["instance"], cx=r["cx"], cy=r["cy"], bottom=r["bottom"],
+                 from_left=r["cx"] - cx.min(), from_right=cx.max() - r["cx"],
+                 from_top=r["cy"] - cy.min(), from_bottom=cy.max() - r["cy"],
+                 rank_x=rank_x[i], rank_y=rank_y[i])
+        if anchor is not None:
+            ax, ay, atop, ax0, ax1 = anchor
+            dx, dy = r["cx"] - ax, r["cy"] - ay
+            dist = float(np.hypot(dx, dy))
+            overlap = max(0.0, min(r["x1"], ax1) - max(r["x0"], ax0))
+            f.update(anchor_found=1.0, anchor_dx=dx, anchor_dy=dy, anchor_dist=dist,
+                     anchor_cos=dx / max(dist, 1e-6), anchor_sin=dy / max(dist, 1e-6),
+                     bottom_minus_anchor=r["bottom"] - atop,
+                     x_overlap=overlap / max(r["x1"] - r["x0"], 1e-6))
+        out[i] = [f.get(name, 0.0) for name in FEATURES]
+    return out
+
+
+class ObjectSelector(nn.Module):
+    """score(candidate) = MLP([candidate features, expression summary]).
+
+    The expression is read by the selector's own token embedding, not by the network's text
+    encoder: trained for masks, the network's word features carry the relation words too
+    weakly (on val, attention over them selected the right object 65 % of the time, the
+    selector's own embedding 92 %). ``heads`` learned attention queries pool the embedded
+    tokens, so a relation word and a location word can be read apart. The embedding starts at
+    zero, so a token never seen in fitting adds nothing to the summary.
+    """
+
+    def __init__(self, vocab_size: int, embed_dim: int = 64, hidden: int = 128, heads: int = 4):
+        super().__init__()
+        self.embed = nn.Embedding(vocab_size, embed_dim, padding_idx=0)
+        nn.init.zeros_(self.embed.weight)
+        self.attn = nn.Linear(embed_dim, heads)
+        self.text = nn.Sequential(nn.Linear(embed_dim * heads, hidden), nn.ReLU(True))
+        self.feat_norm = nn.LayerNorm(NUM_FEATURES)
+        self.score = nn.Sequential(
+            nn.Linear(NUM_FEATURES + hidden, hidden), nn.ReLU(True),
+            nn.Linear(hidden, hidden), nn.ReLU(True), nn.Linear(hidden, 1))
+
+    def encode_text(self, tokens: torch.Tensor) -> torch.Tensor:
+        """tokens (B, L) CLIP ids, 0 = padding -> (B, hidden)."""
+        words = self.embed(tokens)
+        logits = self.attn(words).masked_fill((tokens == 0)[:, :, None], float("-inf"))
+        weights = logits.softmax(1)  # B, L, heads
+        pooled = torch.einsum("blh,bld->bhd", weights, words).flatten(1)
+        return self.text(pooled)
+
+    def forward(self, text: torch.Tensor, feats: torch.Tensor,
+                valid: torch.Tensor) -> torch.Tensor:
+        """text (B, hidden), feats (B, K, NUM_FEATURES), valid (B, K) bool -> logits (B, K)
+        (-inf where not valid)."""
+        k = feats.shape[1]
+        x = torch.cat([self.feat_norm(feats), text[:, None].expand(-1, k, -1)], -1)
+        return self.score(x)[..., 0].masked_fill(~valid, float("-inf"))
+
+    @torch.no_grad()
+    def choose(self, text: np.ndarray, feats: np.ndarray) -> int:
+        """Index of the best of the (K, NUM_FEATURES) candidates for one expression."""
+        t = torch.as_tensor(np.asarray(text, np.float32)).reshape(1, -1)
+        f = torch.as_tensor(feats, dtype=torch.float32)[None]
+        valid = torch.ones(f.shape[:2], dtype=torch.bool)
+        return int(self(t, f, valid)[0].argmax())
+
+
+def select_object(maps: dict[str, np.ndarray], selector: ObjectSelector) -> np.ndarray:
+    """The stride-4 mask probability gated to the selector's candidate (unchanged when there
+    are fewer than two candidates or no selector text in ``maps``)."""
+    prob = maps["mask"]
+    if "selector_text" not in maps:
+        return prob
+    parts = candidates(prob)
+    if len(parts) < 2:
+        return prob
+    best = parts[selector.choose(maps["selector_text"], candidate_features(parts, maps))]
+    return gate_to(prob, best)
+
+
+def gate_to(prob: np.ndarray, part: np.ndarray) -> np.ndarray:
+    """``prob`` inside ``part`` (grown by one cell, for the bilinear warp back), rescaled so the
+    part's peak is at least 1: the network may have ranked this object second, with all its
+    probability under the mask threshold."""
+    grown = cv2.dilate(part.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    out = np.where(grown, prob, 0.0).astype(np.float32)
+    peak = float(prob[part].max())
+    return np.clip(out / max(peak, 1e-6), 0.0, 1.0) if peak < 1.0 else out
