@@ -123,3 +123,26 @@ def test_fit_aux_classes_sizes_the_category_and_instance_heads(trained):
     assert set(np.unique(ds.instances)) - {255} <= set(range(len(classes.subnames)))
     with pytest.raises(ValueError, match="instance id"):
         fit_aux_classes(get_preset("crog-cpu", aux_instances=1), data, ds)
+
+
+def test_fit_selector_explains_what_it_cannot_fit(trained, capsys):
+    import torch
+
+    from crog_ros.model.checkpoint import save_checkpoint
+    from crog_ros.model.crog import CROG
+    from crog_ros.model.presets import get_preset
+
+    tmp, data, out = trained
+    capsys.readouterr()
+    args = ["fit-selector", "--data", str(data), "--out", str(tmp / "sel.pt")]
+    # the plain tiny network has no category / anchor maps to read
+    assert main(args + ["--checkpoint", str(out / "best.pt")]) == 2
+    assert "category_prior" in capsys.readouterr().err
+    # an untrained network with the maps: its mask is one blur, no choice to learn from
+    torch.manual_seed(0)
+    cfg = get_preset("crog-tiny", aux_weight=0.5, aux_classes=3, proj_skip=(8, 4),
+                     category_prior=True, spatial_prior=True)
+    save_checkpoint(tmp / "prior.pt", CROG(cfg), cfg)
+    assert main(args + ["--checkpoint", str(tmp / "prior.pt")]) == 2
+    assert "nothing to fit the selector on" in capsys.readouterr().err
+    assert not (tmp / "sel.pt").exists()

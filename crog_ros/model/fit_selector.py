@@ -187,6 +187,7 @@ def run(args) -> int:
                         max_samples=args.max_samples, cache_dir=args.cache_dir)
         splits[split] = collect(net, ds, args.batch_size)
     cfg = dataclasses.replace(cfg, object_selector=True)
+    torch.manual_seed(args.seed)  # the selector's initial weights
     model = CROG(cfg)
     missing = model.load_state_dict(net.state_dict(), strict=False).missing_keys
     if any(not k.startswith("selector.") for k in missing):

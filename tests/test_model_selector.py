@@ -1,0 +1,154 @@
+"""The object selector: candidate parts, their features, fitting, and its place in decoding."""
+import numpy as np
+import pytest
+import torch
+
+from crog_ros.model import selector as S
+from crog_ros.model.checkpoint import model_from_checkpoint, save_checkpoint
+from crog_ros.model.crog import CROG
+from crog_ros.model.fit_selector import fit, selection_stats
+from crog_ros.model.predictor import postprocess
+from crog_ros.model.presets import get_preset
+from crog_ros.model.tokenizer import tokenize_with_flags
+from crog_ros.model.transforms import letterbox_affine, output_affine
+
+GRID = 40
+PHRASES = {"leftmost": "pick the leftmost bowl", "rightmost": "pick the rightmost bowl",
+           "furthest": "grab the furthest bowl", "closest": "grab the closest bowl"}
+
+
+def disc(cx, cy, r=3, size=GRID):
+    yy, xx = np.mgrid[:size, :size]
+    return (xx - cx) ** 2 + (yy - cy) ** 2 <= r * r
+
+
+def scene(rng, k=3):
+    """k separated discs; the network's mask probability backs a random one most."""
+    while True:
+        centres = rng.uniform(5, GRID - 5, size=(k, 2))
+        d = np.linalg.norm(centres[:, None] - centres[None], axis=-1)
+        if d[np.triu_indices(k, 1)].min() > 9:
+            break
+    prob = np.zeros((GRID, GRID), np.float32)
+    for i, (x, y) in enumerate(centres):
+        prob[disc(x, y)] = 0.5 + 0.4 * (i == rng.integers(k))
+    return centres, prob
+
+
+def dataset(n, seed):
+    rng = np.random.default_rng(seed)
+    k = S.MAX_CANDIDATES
+    data = {"feats": np.zeros((n, k, S.NUM_FEATURES), np.float32),
+            "valid": np.zeros((n, k), bool), "iou": np.zeros((n, k), np.float32)}
+    words = []
+    for i in range(n):
+        centres, prob = scene(rng)
+        parts = S.candidates(prob)
+        loc = list(PHRASES)[rng.integers(len(PHRASES))]
+        words.append(PHRASES[loc])
+        cx = np.array([np.nonzero(p)[1].mean() for p in parts])
+        cy = np.array([np.nonzero(p)[0].mean() for p in parts])
+        # image up = further from the camera
+        target = {"leftmost": cx.argmin(), "rightmost": cx.argmax(),
+                  "furthest": cy.argmin(), "closest": cy.argmax()}[loc]
+        data["feats"][i, : len(parts)] = S.candidate_features(parts, {"mask": prob})
+        data["valid"][i, : len(parts)] = True
+        data["iou"][i, target] = 1.0
+    data["tokens"] = tokenize_with_flags(words, 17, warn=False)[0].numpy().astype(np.int64)
+    data["family"] = np.array(["location"] * n)
+    return data
+
+
+def test_candidates_are_the_connected_parts_largest_first():
+    prob = np.zeros((GRID, GRID), np.float32)
+    prob[disc(8, 8, 2)] = 0.3
+    prob[disc(30, 30, 5)] = 0.2
+    prob[disc(20, 5, 2)] = 0.05  # under CANDIDATE_THRESHOLD
+    parts = S.candidates(prob)
+    assert len(parts) == 2
+    assert parts[0].sum() > parts[1].sum() and parts[0][30, 30] and parts[1][8, 8]
+    assert S.candidates(np.zeros((GRID, GRID), np.float32)) == []
+
+
+def test_features_say_where_a_part_lies_among_the_others_and_to_the_anchor():
+    prob = np.zeros((GRID, GRID), np.float32)
+    parts = [disc(8, 20), disc(30, 20)]
+    for p in parts:
+        prob[p] = 0.6
+    f = S.candidate_features(parts, {"mask": prob})
+    col = {name: i for i, name in enumerate(S.FEATURES)}
+    assert f[0, col["from_left"]] == 0 and f[1, col["from_right"]] == 0
+    assert f[0, col["rank_x"]] == 0 and f[1, col["rank_x"]] == 1
+    assert not f[:, col["anchor_found"]].any()
+    anchor = np.zeros((GRID // 2, GRID // 2), np.float32)  # stride-8 map
+    anchor[8:12, 8:12] = 0.9  # between the two parts, in grid units ~ x 20
+    f = S.candidate_features(parts, {"mask": prob, "anchor": anchor})
+    assert f[:, col["anchor_found"]].all()
+    assert f[0, col["anchor_dx"]] < 0 < f[1, col["anchor_dx"]]
+    assert f[0, col["anchor_cos"]] == pytest.approx(-1, abs=0.1)
+
+
+def test_gate_keeps_the_part_and_lifts_its_peak():
+    prob = np.zeros((GRID, GRID), np.float32)
+    a, b = disc(8, 8), disc(30, 30)
+    prob[a], prob[b] = 0.9, 0.25
+    out = S.gate_to(prob, b)
+    assert not out[a].any()
+    assert out[b].max() == pytest.approx(1.0) and out[b].min() == pytest.approx(1.0)
+
+
+def test_fitted_selector_reads_the_location_word_the_mask_cannot():
+    torch.manual_seed(0)
+    train, val = dataset(600, 0), dataset(200, 1)
+    sel = S.ObjectSelector(49408, embed_dim=16, hidden=32)
+    fit(sel, train, val, epochs=25, lr=5e-3, batch_size=64, progress=False)
+    stats = selection_stats(sel, val)["all"]
+    assert stats["network_accuracy"] < 55  # the mask backs a random part
+    assert stats["accuracy"] >= 90, stats
+
+
+def test_postprocess_masks_the_part_the_selector_picks():
+    torch.manual_seed(0)
+    sel = S.ObjectSelector(49408, embed_dim=16, hidden=32)
+    fit(sel, dataset(600, 0), dataset(100, 1), epochs=25, lr=5e-3, batch_size=64,
+        progress=False)
+    cfg = get_preset("crog-tiny", input_size=160)  # out grid 40
+    h, w = 120, 160
+    oa = output_affine(letterbox_affine(h, w, cfg.input_size)[0], 4)
+    prob = np.zeros((GRID, GRID), np.float32)
+    prob[disc(8, 20)] = 0.9  # the network prefers the left bowl
+    prob[disc(32, 20)] = 0.4
+    for text, left in (("pick the rightmost bowl", False), ("pick the leftmost bowl", True)):
+        toks = tokenize_with_flags([text], 17, warn=False)[0]
+        act = {"mask": prob, "selector_text": sel.encode_text(toks)[0].detach().numpy()}
+        mask, _, _, score = postprocess(act, oa, (h, w), cfg, selector=sel)
+        xs = np.nonzero(mask)[1]
+        assert len(xs) and ((xs.mean() < w / 2) == left), text
+        assert score > 0.5
+        plain, _, _, _ = postprocess(act, oa, (h, w), cfg)  # no selector: the network's pick
+        assert np.nonzero(plain)[1].mean() < w / 2
+
+
+def test_selector_in_the_network_and_its_checkpoint(tmp_path):
+    kw = dict(aux_weight=0.5, aux_classes=4, proj_skip=(8, 4), category_prior=True,
+              spatial_prior=True, instance_prior=True, aux_instances=6)
+    with pytest.raises(ValueError, match="category_prior"):
+        CROG(get_preset("crog-tiny", object_selector=True))
+    cfg = get_preset("crog-tiny", object_selector=True, **kw)
+    model = CROG(cfg).eval()
+    assert model.selector is not None and not model.selector.embed.weight.any()
+    img = torch.randn(1, 3, cfg.input_size, cfg.input_size)
+    toks = tokenize_with_flags(["the bowl left of the cup"], cfg.word_len, warn=False)[0]
+    with torch.no_grad():
+        act = model.activate(model(img, toks))
+    assert act["selector_text"].shape == (1, 1, cfg.selector_hidden)
+    assert {"category", "instance", "anchor"} <= set(act)
+    torch.nn.init.normal_(model.selector.embed.weight)
+    path = save_checkpoint(tmp_path / "s.pt", model, cfg)
+    loaded, lcfg, _ = model_from_checkpoint(path)
+    assert lcfg.object_selector
+    assert torch.equal(loaded.selector.embed.weight, model.selector.embed.weight)
+    # a network saved without the selector has none, and its outputs carry no selector text
+    plain = CROG(get_preset("crog-tiny", **kw)).eval()
+    with torch.no_grad():
+        assert "selector_text" not in plain(img, toks)
