@@ -28,6 +28,7 @@ from common import emit, machine  # noqa: E402 (bench/ is sys.path[0])
 from crog_ros.model.crog import CROG, count_parameters  # noqa: E402
 from crog_ros.model.fake import fake_samples  # noqa: E402
 from crog_ros.model.predictor import Predictor  # noqa: E402
+from crog_ros.model.selector import select_object  # noqa: E402
 from crog_ros.model.presets import get_preset  # noqa: E402
 from crog_ros.model.transforms import (  # noqa: E402
     CROGTrainDataset,
@@ -72,9 +73,29 @@ def bench_latency(name: str, iters: int, checkpoint: str | None) -> dict:
             t = time.perf_counter()
             pred.model(img, toks)
             fwd.append(time.perf_counter() - t)
-    return {"weights": src, "input_size": pred.cfg.input_size,
-            "params_m": round(count_parameters(pred.model) / 1e6, 2),
-            "predict": stats(full), "forward": stats(fwd)}
+    out = {"weights": src, "input_size": pred.cfg.input_size,
+           "params_m": round(count_parameters(pred.model) / 1e6, 2),
+           "predict": stats(full), "forward": stats(fwd)}
+    if pred.model.selector is not None:
+        out["object_selector"] = bench_selector(pred, rgb, text, iters)
+    return out
+
+
+def bench_selector(pred: Predictor, rgb, text: str, iters: int) -> dict:
+    """The selector's share of ``predict`` with three candidate parts in the mask (the fake
+    image's own mask may have one, where the selector does nothing)."""
+    act, _ = pred.raw_maps(rgb, text)
+    grid = act["mask"].shape[0]
+    yy, xx = np.mgrid[:grid, :grid]
+    act["mask"] = np.zeros_like(act["mask"])
+    for cx in (0.2, 0.5, 0.8):
+        act["mask"][(xx - cx * grid) ** 2 + (yy - grid / 2) ** 2 <= 16] = 0.6
+    ts = []
+    for _ in range(iters):
+        t = time.perf_counter()
+        select_object(act, pred.model.selector)
+        ts.append(time.perf_counter() - t)
+    return {"candidates": 3, **stats(ts)}
 
 
 def bench_train(name: str, batch: int, steps: int) -> dict:
