@@ -28,8 +28,8 @@ from common import emit, machine  # noqa: E402 (bench/ is sys.path[0])
 from crog_ros.model.crog import CROG, count_parameters  # noqa: E402
 from crog_ros.model.fake import fake_samples  # noqa: E402
 from crog_ros.model.predictor import Predictor  # noqa: E402
-from crog_ros.model.selector import select_object  # noqa: E402
 from crog_ros.model.presets import get_preset  # noqa: E402
+from crog_ros.model.selector import select_object  # noqa: E402
 from crog_ros.model.transforms import (  # noqa: E402
     CROGTrainDataset,
     color_jitter,
