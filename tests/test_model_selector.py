@@ -152,3 +152,37 @@ def test_selector_in_the_network_and_its_checkpoint(tmp_path):
     plain = CROG(get_preset("crog-tiny", **kw)).eval()
     with torch.no_grad():
         assert "selector_text" not in plain(img, toks)
+
+
+def test_shipped_selector_tells_objects_of_one_category_apart():
+    """Location and relation instructions for every object that admits one, on rendered
+    scenes with same-category distractors: the shipped network alone guesses among the
+    objects of the named category, with its selector it picks the target (session-4 model:
+    18 instructions on these 24 scenes, 17 grounded with the selector, 7 without)."""
+    from scenes import render_scenes
+
+    from crog_ros.data.expressions import generate_expression
+    from crog_ros.metrics import mask_iou
+    from crog_ros.model.predictor import Predictor
+
+    with_sel = Predictor.load(num_threads=2)
+    assert with_sel.selector is not None
+    without = Predictor.load(num_threads=2, use_selector=False)
+    grounded = {"with": 0, "without": 0}
+    n = 0
+    for seed, (rgb, _, _, seg, graph) in enumerate(render_scenes(range(SHIPPED_SCENES), 2)):
+        rng = np.random.default_rng(seed)
+        for node in graph.referable:
+            for family in ("location", "relation"):
+                expr = generate_expression(graph, node.uid, family, rng)
+                if expr is None:
+                    continue
+                n += 1
+                target = seg == expr.target_uid
+                for name, pred in (("with", with_sel), ("without", without)):
+                    grounded[name] += mask_iou(pred.predict(rgb, expr.text).mask, target) >= 0.5
+    assert n >= 12, n
+    assert grounded["with"] >= 0.7 * n and grounded["with"] >= grounded["without"] + 4, grounded
+
+
+SHIPPED_SCENES = 24

@@ -11,39 +11,19 @@ import numpy as np
 import pytest
 from rclpy.qos import qos_profile_sensor_data
 from ros_harness import RosClient, RosProcesses
+from scenes import render_scenes
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header, String
 
 from crog_msgs.msg import ReferringGrasp, TaskStatus
 from crog_ros import models_dir
 from crog_ros.data.expressions import generate_expression
-from crog_ros.data.scene_graph import build_scene_graph
 from crog_ros.metrics import mask_iou
 from crog_ros.nodes.common import EVENT_QOS, RELIABLE_QOS
 from crog_ros.nodes.convert import camera_info_msg, image_msg
-from crog_ros.sim.robot import SimRobot
-from crog_ros.sim.scene import SceneBuilder, SceneRequest
-from crog_ros.sim.world import World
 
 CHECKPOINT = models_dir() / "crog_cpu_default.pt"
 pytestmark = pytest.mark.skipif(not CHECKPOINT.exists(), reason="default model not trained yet")
-
-
-def render_scenes(seeds):
-    """[(rgb, depth, camera, scene, graph)] in the arm node's world (arms parked at home)."""
-    out = []
-    with World() as world:
-        SimRobot.create(world)
-        builder = SceneBuilder(world)
-        for seed in seeds:
-            scene = builder.build(SceneRequest(seed=seed, num_objects=7, mode="isolated"))
-            rgb, depth, seg = world.render()
-            uid_seg = np.zeros(seg.shape, np.int32)
-            for o in scene.objects:
-                uid_seg[seg == o.body_id] = o.uid
-            graph = build_scene_graph(scene, uid_seg, builder.catalog)
-            out.append((rgb, depth, world.camera, uid_seg, graph))
-    return out
 
 
 class Camera:

@@ -146,3 +146,13 @@ def test_fit_selector_explains_what_it_cannot_fit(trained, capsys):
     assert main(args + ["--checkpoint", str(tmp / "prior.pt")]) == 2
     assert "nothing to fit the selector on" in capsys.readouterr().err
     assert not (tmp / "sel.pt").exists()
+
+
+def test_train_refuses_the_object_selector(trained, capsys):
+    tmp, data, _ = trained
+    capsys.readouterr()
+    rc = main(["train", "--data", str(data), "--preset", "crog-tiny", "--epochs", "1",
+               "--batch-size", "4", "--out", str(tmp / "sel_run"), "--no-progress",
+               "--set", "object_selector=true"])
+    assert rc == 2
+    assert "crog fit-selector" in capsys.readouterr().err

@@ -132,13 +132,16 @@ def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[in
 
 class Predictor:
     def __init__(self, model, cfg: CROGConfig, checkpoint: dict | None = None, device="cpu",
-                 num_threads: int | None = None, single_object: bool = True):
+                 num_threads: int | None = None, single_object: bool = True,
+                 use_selector: bool = True):
         if num_threads:
             torch.set_num_threads(int(num_threads))
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.cfg = cfg
         self.single_object = single_object
+        # the checkpoint's object selector (None when it has none, or when switched off)
+        self.selector = getattr(self.model, "selector", None) if use_selector else None
         self.checkpoint_meta = {k: v for k, v in (checkpoint or {}).items()
                                 if k not in ("state_dict", "optimizer", "config_obj")}
         s = cfg.input_size
@@ -149,7 +152,7 @@ class Predictor:
 
     @classmethod
     def load(cls, path=None, device="cpu", num_threads: int | None = None,
-             single_object: bool = True) -> Predictor:
+             single_object: bool = True, use_selector: bool = True) -> Predictor:
         from .checkpoint import model_from_checkpoint
 
         path = default_checkpoint_path() if path is None else Path(path)
@@ -160,7 +163,7 @@ class Predictor:
                                                    if path.name == DEFAULT_CHECKPOINT else ""))
         model, cfg, ckpt = model_from_checkpoint(path, map_location="cpu")
         pred = cls(model, cfg, ckpt, device=device, num_threads=num_threads,
-                   single_object=single_object)
+                   single_object=single_object, use_selector=use_selector)
         pred.path = Path(path)
         return pred
 
@@ -208,6 +211,6 @@ class Predictor:
         _, out_aff = self._affine(*rgb.shape[:2])
         mask, prob, grasps, score = postprocess(act, out_aff, rgb.shape[:2], self.cfg, top_k,
                                                 single_object=self.single_object,
-                                                selector=getattr(self.model, "selector", None))
+                                                selector=self.selector)
         return Prediction(mask=mask, mask_prob=prob, grasps=grasps, score=score, truncated=cut,
                           text=text)

@@ -254,6 +254,9 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     if cfg.aux_weight > 0 and cfg.aux_classes < 2:
         raise ValueError("aux_weight > 0 needs aux_classes sized from the data "
                          "(fit_aux_classes) or set explicitly")
+    if cfg.object_selector:
+        raise ValueError("the object selector is not trained with the network: train without "
+                         "it, then fit it on the result with `crog fit-selector`")
     torch.manual_seed(seed)  # identical initial weights on every rank
     model = CROG(cfg)
     clip_report = None
@@ -270,7 +273,11 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             raise ValueError("CLIP weights do not fit the preset:\n" + clip_report.summary())
     if init and not resume:
         ck = load_checkpoint(init, map_location="cpu", expect_preset=cfg.name)
-        new = load_weights_strict(model, ck["state_dict"], source=str(init),
+        state = {k: v for k, v in ck["state_dict"].items() if not k.startswith("selector.")}
+        if D.main and len(state) < len(ck["state_dict"]):
+            print(f"{init}: its object selector is left out (it is fitted to one network; "
+                  "refit it after training with `crog fit-selector`)", file=sys.stderr)
+        new = load_weights_strict(model, state, source=str(init),
                                   new_ok=("aux.", "proj.prior.", "proj.context."))
         if D.main:
             print(f"initialised from {init}" + (f" ({len(new)} new tensors: auxiliary heads / "

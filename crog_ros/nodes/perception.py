@@ -46,6 +46,8 @@ PARAMETERS = {
     "min_grounding_score": (0.3, "below this the referred object counts as not found"),
     "single_object": (True, "keep only the mask's most probable connected part (one object); "
                             "false = the paper's decoding"),
+    "object_selector": (True, "let the checkpoint's object selector pick which object of the "
+                              "named category is meant (with single_object)"),
     "max_frame_age": (2.0, "seconds; an older colour/depth pair is stale"),
     "sync_tolerance": (0.02, "seconds between colour and depth stamps of one pair"),
     "publish_overlay": (True, "publish /crog/overlay (rgb8)"),
@@ -96,7 +98,8 @@ class PerceptionNode(Node):
         torch.set_num_threads(int(p["num_threads"]))
         try:
             return Predictor.load(p["checkpoint"] or None, device=p["device"],
-                                  single_object=bool(p["single_object"]))
+                                  single_object=bool(p["single_object"]),
+                                  use_selector=bool(p["object_selector"]))
         except Exception as err:  # noqa: BLE001 - any load failure is a startup failure
             raise StartupError(f"checkpoint '{p['checkpoint'] or 'default'}' does not load: "
                                f"{err}") from err
