@@ -19,9 +19,6 @@ def render_scenes(seeds, distractors: int = 0, mode: str = "isolated"):
             scene = builder.build(SceneRequest(seed=seed, num_objects=7, mode=mode,
                                                distractors=distractors))
             rgb, depth, seg = world.render()
-            uid_seg = np.zeros(seg.shape, np.int32)
-            for o in scene.objects:
-                uid_seg[seg == o.body_id] = o.uid
-            graph = build_scene_graph(scene, uid_seg, builder.catalog)
-            out.append((rgb, depth, world.camera, uid_seg, graph))
+            graph = build_scene_graph(scene, seg, builder.catalog)  # reads body ids
+            out.append((rgb, depth, world.camera, graph.instance_map.astype(np.int32), graph))
     return out

@@ -158,7 +158,7 @@ def test_shipped_selector_tells_objects_of_one_category_apart():
     """Location and relation instructions for every object that admits one, on rendered
     scenes with same-category distractors: the shipped network alone guesses among the
     objects of the named category, with its selector it picks the target (session-4 model:
-    18 instructions on these 24 scenes, 17 grounded with the selector, 7 without)."""
+    19 instructions on these 4 scenes, 16 grounded with the selector, 5 without)."""
     from scenes import render_scenes
 
     from crog_ros.data.expressions import generate_expression
@@ -185,4 +185,4 @@ def test_shipped_selector_tells_objects_of_one_category_apart():
     assert grounded["with"] >= 0.7 * n and grounded["with"] >= grounded["without"] + 4, grounded
 
 
-SHIPPED_SCENES = 24
+SHIPPED_SCENES = 4

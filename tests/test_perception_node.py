@@ -147,8 +147,8 @@ def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
         g = answer.grasps[0]
         on_target.append(bool(target[int(round(g.y)), int(round(g.x))]))
         assert 0.0 <= answer.grounding_score <= 1.0 and answer.mask_area == int(mask.sum())
-    # Bars of the shipped model (test-split mIoU 49, name expressions 63; models/README.md). On
-    # these three scenes it reaches IoU 0.92 / 0.86 / 0.92 with every top grasp on the target;
+    # Bars of the shipped model (test-split mIoU 74, name expressions 80; models/README.md). On
+    # these three scenes it reaches IoU 0.92 / 0.92 / 0.95 with every top grasp on the target;
     # the bars leave room for a retrained model, not for one that ignores the text.
     assert min(ious) > 0.3 and np.mean(ious) >= 0.6, ious
     assert sum(on_target) >= 2, on_target

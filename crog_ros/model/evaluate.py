@@ -32,11 +32,14 @@ FAMILIES = ("name", "attribute", "relation", "location", "mixed")
 @torch.inference_mode()
 def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, device="cpu",
                      angle_gate: str = "wrap", progress: bool = False, keep_records=False,
-                     amp: bool = False, single_object: bool = True):
+                     amp: bool = False, single_object: bool = True,
+                     use_selector: bool = True):
     """Run the model on a ``keep_eval`` dataset; returns (summary dict in percent, records).
     ``single_object``: decode only the mask's most probable connected part (the predictor's
-    default; False = the paper's decoding)."""
+    default; False = the paper's decoding); ``use_selector``: let the model's object selector
+    (if it has one) pick that part."""
     model = getattr(model, "module", model)
+    selector = getattr(model, "selector", None) if use_selector else None
     was_training = model.training
     model.eval()
     meter = GroundingGraspMeter()
@@ -63,7 +66,7 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
             mask, _, grasps, score = postprocess(maps, out_aff, shape, cfg,
                                                  top_k=J_ANY_MAX_GRASPS,
                                                  single_object=single_object,
-                                                 selector=getattr(model, "selector", None))
+                                                 selector=selector)
             gt = ds.gt_mask(i)
             iou = mask_iou(mask, gt)
             j1 = ja = None
@@ -156,6 +159,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--all-components", action="store_true",
                    help="the paper's decoding: keep every mask pixel over the threshold (default:"
                         " only the most probable connected part, one object)")
+    p.add_argument("--no-selector", action="store_true",
+                   help="decode without the checkpoint's object selector (the network alone)")
     p.add_argument("--show", type=int, default=0, metavar="N", help="write N overlay PNGs")
     p.add_argument("--show-dir", default=None, help="folder for --show (default: next to --out)")
     p.add_argument("--cache-dir", default=None)
@@ -182,8 +187,11 @@ def run(args) -> int:
     single = not args.all_components
     res, records = evaluate_dataset(model, cfg, ds, args.batch_size, args.device,
                                     angle_gate=args.angle_gate, progress=True,
-                                    keep_records=True, single_object=single)
+                                    keep_records=True, single_object=single,
+                                    use_selector=not args.no_selector)
     res["decoding"] = "single object" if single else "all components"
+    if single and model.selector is not None and not args.no_selector:
+        res["decoding"] += " + object selector"
     res["checkpoint"] = str(path)
     res["preset"] = cfg.name
     res["split"] = args.split
@@ -203,7 +211,8 @@ def run(args) -> int:
         picked = _pick_show(records, args.show)
         for rec in picked:
             # recompute the mask at full resolution for the drawing
-            rec["mask"] = _mask_for(model, cfg, ds, rec["index"], args.device, single)
+            rec["mask"] = _mask_for(model, cfg, ds, rec["index"], args.device, single,
+                                    not args.no_selector)
         paths = write_show(ds, picked, args.show, show_dir, base)
         print(f"wrote {len(paths)} overlays to {show_dir}")
     if args.update_checkpoint:
@@ -229,12 +238,12 @@ def _pick_show(records, n):
 
 
 @torch.inference_mode()
-def _mask_for(model, cfg, ds, i, device, single_object=True):
+def _mask_for(model, cfg, ds, i, device, single_object=True, use_selector=True):
     items = CROGTrainDataset.collate([ds[i]])
     act = model.activate(model(normalize_batch(items["image"].to(device)),
                                items["tokens"].to(device), items["image_index"].to(device)))
     maps = {k: v[0, 0].float().cpu().numpy() for k, v in act.items()}
     mask, _, _, _ = postprocess(maps, output_affine(ds.affines[i][0], cfg.out_stride),
                                 ds.mask_shapes[i], cfg, single_object=single_object,
-                                selector=getattr(model, "selector", None))
+                                selector=model.selector if use_selector else None)
     return mask

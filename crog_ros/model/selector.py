@@ -58,8 +58,8 @@ def _upsample(m: np.ndarray | None, shape) -> np.ndarray | None:
 
 
 def _anchor_box(anchor: np.ndarray | None):
-    """(found, centre x, centre y, top y, x0, x1) of the anchor map's most massive part, in
-    grid units (0..1); found = 0 when no pixel reaches ANCHOR_THRESHOLD."""
+    """(centre x, centre y, top y, left x, right x) of the anchor map's most massive part, as
+    fractions of the grid; None when no pixel reaches ANCHOR_THRESHOLD."""
     if anchor is None or anchor.max(initial=0.0) < ANCHOR_THRESHOLD:
         return None
     parts = candidates(anchor, ANCHOR_THRESHOLD, MAX_CANDIDATES)
