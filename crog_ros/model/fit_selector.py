@@ -85,9 +85,8 @@ def selection_stats(selector: ObjectSelector, data: dict) -> dict:
     best = data["iou"][idx].argmax(1)
     lab = np.isin(idx, _labelled(data))
     stats = {}
-    fams = data["family"][idx].astype(str).tolist()
-    fams = np.asarray(fams, dtype=object)
-    for fam in ["all", *sorted(set(fams.tolist()))]:
+    fams = np.asarray([str(f) for f in data["family"][idx]], dtype=object)  # JSON-safe keys
+    for fam in ["all", *sorted(set(fams))]:
         sel = np.ones(len(idx), bool) if fam == "all" else fams == fam
         both = sel & lab
         stats[fam] = {
@@ -115,8 +114,9 @@ def fit(selector: ObjectSelector, train: dict, val: dict, epochs: int = 60, lr: 
     rng = np.random.default_rng(seed)
     idx = _labelled(train)
     if not len(idx):
-        raise ValueError("no training expression has two candidates that one of overlaps the "
-                         "ground truth: nothing to fit the selector on")
+        raise ValueError(f"no training expression has two or more candidate parts with one "
+                         f"overlapping the ground truth (IoU >= {MIN_LABEL_IOU}): nothing to fit "
+                         "the selector on")
     target = torch.from_numpy(train["iou"].argmax(1))
     opt = torch.optim.Adam(selector.parameters(), lr=lr, weight_decay=1e-4)
     history, best, best_state = [], -1.0, None
