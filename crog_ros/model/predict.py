@@ -21,6 +21,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--top-k", type=int, default=5)
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--no-selector", action="store_true",
+                   help="decode without the checkpoint's object selector (the network alone)")
     p.set_defaults(func=run)
     return p
 
@@ -43,7 +45,8 @@ def run(args) -> int:
         if depth.shape[:2] != rgb.shape[:2]:
             raise ValueError(f"depth {depth.shape[1]}x{depth.shape[0]} does not match colour "
                              f"{rgb.shape[1]}x{rgb.shape[0]}")
-    pred = Predictor.load(args.checkpoint, device=args.device, num_threads=args.threads)
+    pred = Predictor.load(args.checkpoint, device=args.device, num_threads=args.threads,
+                          use_selector=not args.no_selector)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = pred.predict(rgb, args.text, top_k=args.top_k)
