@@ -186,3 +186,23 @@ def test_shipped_selector_tells_objects_of_one_category_apart():
 
 
 SHIPPED_SCENES = 4
+
+
+def test_selector_does_not_lift_faint_parts_where_the_network_found_nothing():
+    torch.manual_seed(0)
+    sel = S.ObjectSelector(49408, embed_dim=16, hidden=32)
+    fit(sel, dataset(600, 0), dataset(100, 1), epochs=25, lr=5e-3, batch_size=64,
+        progress=False)
+    cfg = get_preset("crog-tiny", input_size=160)
+    h, w = 120, 160
+    oa = output_affine(letterbox_affine(h, w, cfg.input_size)[0], 4)
+    prob = np.zeros((GRID, GRID), np.float32)
+    prob[disc(8, 20)] = 0.2  # two faint parts, both under the mask threshold (0.35)
+    prob[disc(32, 20)] = 0.15
+    toks = tokenize_with_flags(["pick the rightmost bowl"], 17, warn=False)[0]
+    act = {"mask": prob, "selector_text": sel.encode_text(toks)[0].detach().numpy()}
+    mask, _, _, score = postprocess(act, oa, (h, w), cfg, selector=sel)
+    assert not mask.any() and score < cfg.mask_threshold  # "referred object not found"
+    prob[disc(8, 20)] = 0.9  # the network found the left bowl: now the selector may move it
+    mask, _, _, _ = postprocess(act, oa, (h, w), cfg, selector=sel)
+    assert mask.any() and np.nonzero(mask)[1].mean() > w / 2

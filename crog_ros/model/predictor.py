@@ -93,7 +93,7 @@ def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[in
     h, w = shape
     stride4 = act["mask"]
     if selector is not None and single_object:
-        stride4 = select_object(act, selector)
+        stride4 = select_object(act, selector, min_peak=cfg.mask_threshold)
     prob = unwarp_map(stride4, out_aff, shape, cv2.INTER_LINEAR)
     np.clip(prob, 0.0, 1.0, out=prob)
     mask = prob > cfg.mask_threshold

@@ -167,11 +167,14 @@ class ObjectSelector(nn.Module):
         return int(self(t, f, valid)[0].argmax())
 
 
-def select_object(maps: dict[str, np.ndarray], selector: ObjectSelector) -> np.ndarray:
-    """The stride-4 mask probability gated to the selector's candidate (unchanged when there
-    are fewer than two candidates or no selector text in ``maps``)."""
+def select_object(maps: dict[str, np.ndarray], selector: ObjectSelector,
+                  min_peak: float = 0.0) -> np.ndarray:
+    """The stride-4 mask probability gated to the selector's candidate. Unchanged when there
+    are fewer than two candidates, no selector text in ``maps``, or no probability reaches
+    ``min_peak`` (the mask threshold: where the network found nothing, the selector must not
+    lift a faint part into an object)."""
     prob = maps["mask"]
-    if "selector_text" not in maps:
+    if "selector_text" not in maps or float(prob.max(initial=0.0)) < min_peak:
         return prob
     parts = candidates(prob)
     if len(parts) < 2:
