@@ -97,21 +97,25 @@ def test_gate_keeps_the_part_and_lifts_its_peak():
     assert out[b].max() == pytest.approx(1.0) and out[b].min() == pytest.approx(1.0)
 
 
-def test_fitted_selector_reads_the_location_word_the_mask_cannot():
+@pytest.fixture(scope="module")
+def fitted():
+    """A small selector fitted on synthetic location expressions, and its val data."""
     torch.manual_seed(0)
-    train, val = dataset(600, 0), dataset(200, 1)
+    val = dataset(200, 1)
     sel = S.ObjectSelector(49408, embed_dim=16, hidden=32)
-    fit(sel, train, val, epochs=25, lr=5e-3, batch_size=64, progress=False)
+    fit(sel, dataset(600, 0), val, epochs=25, lr=5e-3, batch_size=64, progress=False)
+    return sel, val
+
+
+def test_fitted_selector_reads_the_location_word_the_mask_cannot(fitted):
+    sel, val = fitted
     stats = selection_stats(sel, val)["all"]
     assert stats["network_accuracy"] < 55  # the mask backs a random part
     assert stats["accuracy"] >= 90, stats
 
 
-def test_postprocess_masks_the_part_the_selector_picks():
-    torch.manual_seed(0)
-    sel = S.ObjectSelector(49408, embed_dim=16, hidden=32)
-    fit(sel, dataset(600, 0), dataset(100, 1), epochs=25, lr=5e-3, batch_size=64,
-        progress=False)
+def test_postprocess_masks_the_part_the_selector_picks(fitted):
+    sel, _ = fitted
     cfg = get_preset("crog-tiny", input_size=160)  # out grid 40
     h, w = 120, 160
     oa = output_affine(letterbox_affine(h, w, cfg.input_size)[0], 4)
@@ -188,11 +192,8 @@ def test_shipped_selector_tells_objects_of_one_category_apart():
 SHIPPED_SCENES = 4
 
 
-def test_selector_does_not_lift_faint_parts_where_the_network_found_nothing():
-    torch.manual_seed(0)
-    sel = S.ObjectSelector(49408, embed_dim=16, hidden=32)
-    fit(sel, dataset(600, 0), dataset(100, 1), epochs=25, lr=5e-3, batch_size=64,
-        progress=False)
+def test_selector_does_not_lift_faint_parts_where_the_network_found_nothing(fitted):
+    sel, _ = fitted
     cfg = get_preset("crog-tiny", input_size=160)
     h, w = 120, 160
     oa = output_affine(letterbox_affine(h, w, cfg.input_size)[0], 4)

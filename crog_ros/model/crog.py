@@ -23,10 +23,10 @@ from crog_ros.data.ocid import IGNORE_CLASS
 
 from .clip import CLIP
 from .presets import CROGConfig
-from .selector import ObjectSelector
+from .selector import MATCH_MAPS, ObjectSelector
 
 MAP_NAMES = ("mask", "qua", "sin", "cos", "wid")
-SELECTOR_INPUTS = ("category", "instance", "anchor", "selector_text")
+SELECTOR_INPUTS = (*MATCH_MAPS, "selector_text")
 """Eval outputs the object selector reads, passed through ``activate`` as they are: stride-8
 probability maps of the auxiliary heads, P(pixel is of the named category / the named instance
 / the relation's anchor category), and the selector's (B, 1, hidden) expression summary."""

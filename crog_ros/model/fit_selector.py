@@ -24,7 +24,14 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .selector import MAX_CANDIDATES, NUM_FEATURES, ObjectSelector, candidate_features, candidates
+from .selector import (
+    MATCH_MAPS,
+    MAX_CANDIDATES,
+    NUM_FEATURES,
+    ObjectSelector,
+    candidate_features,
+    candidates,
+)
 
 MIN_LABEL_IOU = 0.3
 log = logging.getLogger(__name__)
@@ -51,7 +58,7 @@ def collect(model, ds, batch_size: int = 16, progress: bool = True) -> dict[str,
         act = model.activate(model(normalize_batch(items["image"]), items["tokens"],
                                    items["image_index"]))
         maps = {name: v.float().numpy()[:, 0] for name, v in act.items()
-                if name in ("mask", "category", "instance", "anchor")}
+                if name == "mask" or name in MATCH_MAPS}
         gt = items["targets"][:, 0].numpy() > 127  # quantised stride-4 mask
         for j, i in enumerate(items["index"].tolist()):
             parts = candidates(maps["mask"][j])
@@ -168,7 +175,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from .checkpoint import load_checkpoint, model_from_checkpoint, save_checkpoint
+    from .checkpoint import model_from_checkpoint, save_checkpoint
     from .crog import CROG
     from .predictor import default_checkpoint_path
     from .train import open_split
@@ -177,7 +184,7 @@ def run(args) -> int:
         torch.set_num_threads(args.threads)
     t0 = time.time()
     path = Path(args.checkpoint) if args.checkpoint else default_checkpoint_path()
-    net, cfg, _ = model_from_checkpoint(path)
+    net, cfg, raw = model_from_checkpoint(path)
     if not (net.use_prior and net.use_spatial):
         raise ValueError(f"{path}: the selector reads the category and anchor maps; preset "
                          f"{cfg.name!r} has no category_prior / spatial_prior")
@@ -195,7 +202,6 @@ def run(args) -> int:
     history = fit(model.selector, splits["train"], splits["val"], args.epochs, args.lr,
                   seed=args.seed)
     stats = selection_stats(model.selector, splits["val"])
-    raw = load_checkpoint(path)
     recipe = dict(raw.get("data_recipe") or {})
     recipe["selector"] = {"network": str(path), "epochs": args.epochs, "lr": args.lr,
                           "seed": args.seed, "max_samples": args.max_samples,

@@ -29,6 +29,8 @@ from torch import nn
 CANDIDATE_THRESHOLD = 0.1
 MAX_CANDIDATES = 8
 ANCHOR_THRESHOLD = 0.5
+MATCH_MAPS = ("category", "instance", "anchor")
+"""The network's stride-8 match maps the features read (CROG eval outputs of these names)."""
 FEATURES = (
     "mean_prob", "max_prob", "mean_prob_rel", "log_area_rel", "category", "instance",
     "cx", "cy", "bottom", "from_left", "from_right", "from_top", "from_bottom",
@@ -66,9 +68,14 @@ def _anchor_box(anchor: np.ndarray | None):
     part = max(parts, key=lambda p: float(anchor[p].sum()))
     h, w = anchor.shape
     ys, xs = np.nonzero(part)
-    wts = anchor[ys, xs]
-    return (float((xs * wts).sum() / wts.sum()) / w, float((ys * wts).sum() / wts.sum()) / h,
-            ys.min() / h, xs.min() / w, (xs.max() + 1) / w)
+    cx, cy = _centre(xs, ys, anchor[ys, xs], w, h)
+    return cx, cy, ys.min() / h, xs.min() / w, (xs.max() + 1) / w
+
+
+def _centre(xs, ys, weights, w: int, h: int) -> tuple[float, float]:
+    """Weighted centre of pixels, as fractions of a (h, w) grid."""
+    total = weights.sum()
+    return float((xs * weights).sum() / total) / w, float((ys * weights).sum() / total) / h
 
 
 def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray]) -> np.ndarray:
@@ -80,18 +87,17 @@ def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray]) -> 
     out = np.zeros((k, NUM_FEATURES), np.float32)
     if not k:
         return out
-    extra = {name: _upsample(maps.get(name), prob.shape) for name in
-             ("category", "instance", "anchor")}
+    extra = {name: _upsample(maps.get(name), prob.shape) for name in MATCH_MAPS}
     rows = []
     for p in parts:
         ys, xs = np.nonzero(p)
         v = prob[ys, xs]
+        cx, cy = _centre(xs, ys, v, w, h)
         rows.append(dict(
             mean_prob=v.mean(), max_prob=v.max(), area=float(len(v)),
             category=extra["category"][ys, xs].mean() if extra["category"] is not None else 0.0,
             instance=extra["instance"][ys, xs].mean() if extra["instance"] is not None else 0.0,
-            cx=(xs * v).sum() / v.sum() / w, cy=(ys * v).sum() / v.sum() / h,
-            bottom=(ys.max() + 1) / h, x0=xs.min() / w, x1=(xs.max() + 1) / w))
+            cx=cx, cy=cy, bottom=(ys.max() + 1) / h, x0=xs.min() / w, x1=(xs.max() + 1) / w))
     cx = np.array([r["cx"] for r in rows])
     cy = np.array([r["cy"] for r in rows])
     best_mean = max(r["mean_prob"] for r in rows)

@@ -556,7 +556,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-category-prior", action="store_true",
                    help="ablation: the auxiliary heads do not feed the projector")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a bool/int/float preset field, e.g. instance_prior=false "
+                   help="override a bool/int/float/str preset field, e.g. instance_prior=false "
                         "(repeatable)")
     p.add_argument("--train-samples", type=int, default=None, help="use a subset of train")
     p.add_argument("--val-samples", type=int, default=300,
