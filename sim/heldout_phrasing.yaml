@@ -9,6 +9,8 @@
 # addresses / polite_start / polite_end / end_marks: decorations, as in crog_ros.data.phrasing.
 # everyday_names: category -> held-out names; a name listed under several categories covers
 # all of them ("piece of fruit").
+# fillers: words that add no meaning (hesitations, a name for the robot); `--phrasing filler`
+# inserts one or two of them at random word boundaries of the split's own sentences.
 
 carriers:
   command:
@@ -44,6 +46,7 @@ mood_weights: {command: 0.4, request: 0.2, wish: 0.1, question: 0.1, bare: 0.2}
 addresses: ["excuse me,", "yo robot,", "listen,", "ok buddy,"]
 polite_start: ["kindly", "if you would,"]
 polite_end: [", cheers", ", much appreciated", "if you don't mind", ", ta"]
+fillers: [um, uh, erm, hmm, basically, actually, honestly, literally, robbie, jarvis]
 end_marks: {command: [".", "!"], request: ["?", "."], wish: ["."], question: ["?"], bare: ["."]}
 
 everyday_names:

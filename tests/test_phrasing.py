@@ -14,6 +14,7 @@ from crog_ros.data import ocid, phrasing
 from crog_ros.data.expressions import generate_expression
 from crog_ros.data.phrasing_heldout import (
     HELDOUT_FILE,
+    filler_questions,
     heldout_questions,
     load_heldout,
     rephrase,
@@ -78,6 +79,24 @@ def test_heldout_carriers_decorations_and_names_are_never_training_ones(catalog,
     held_names = {x for ns in heldout.everyday_names.values() for x in ns}
     assert held_names and not held_names & trained_names
     assert set(heldout.everyday_names) <= set(catalog.categories)
+    trained_words = {w for x in trained_names for w in x.split()}
+    for c in phrasing.TRAINING.carriers():
+        trained_words |= set(re.sub(r"[,.!?{}]", " ", c.lower()).split())
+    for field in ("addresses", "polite_start", "polite_end"):
+        trained_words |= {w for x in getattr(phrasing.TRAINING, field)
+                          for w in re.sub(r"[,.!?]", " ", x.lower()).split()}
+    assert len(heldout.fillers) >= 5 and not set(heldout.fillers) & trained_words
+
+
+def test_fillers_are_inserted_between_words_and_keep_the_sentence(heldout):
+    from crog_ros.data.phrasing_heldout import with_fillers
+
+    text = "could you hand me the red apple left of the bowl?"
+    for seed in range(20):
+        out = with_fillers(text, np.random.default_rng(seed), heldout.fillers)
+        added = [w for w in out.split() if w in heldout.fillers]
+        assert 1 <= len(added) <= 2
+        assert [w for w in out.split() if w not in heldout.fillers] == text.split()
 
 
 def test_training_generation_never_opens_the_heldout_file(generated):
@@ -196,14 +215,15 @@ def test_evaluate_heldout_phrasing(generated, tmp_path, monkeypatch):
     monkeypatch.setattr(ev, "evaluate_dataset", recording)
     base = ocid.OCIDVLGDataset(root, "train", "multiple")
     idx = np.unique(np.linspace(0, len(base) - 1, 3).round().astype(int))
-    for ph, swap in (("heldout", True), ("heldout-carriers", False)):
+    for ph, swap in (("heldout", True), ("heldout-carriers", False), ("filler", None)):
         out = tmp_path / f"{ph}.json"
         assert main(["evaluate", "--data", str(root), "--split", "train", "--max-samples", "3",
                      "--phrasing", ph, "--out", str(out), "--threads", "2"]) == 0
         res = json.loads(out.read_text())
         assert res["phrasing"] == ph and res["samples"] == 3
         assert f"{ph} phrasing" in out.with_suffix(".md").read_text()
-        questions = heldout_questions(base, 0, swap_names=swap)
+        questions = (filler_questions(base, 0) if swap is None
+                     else heldout_questions(base, 0, swap_names=swap))
         held = seen["sentences"].pop(0)
         assert held == [questions[i] for i in idx]
         assert all(h != base.items[i]["question"] for h, i in zip(held, idx, strict=True))

@@ -8,8 +8,10 @@ program, rebuilds the noun phrase from the program with the training vocabulary,
 held-out carrier, and swaps a category or everyday name for a held-out everyday name where one
 exists for that object's category and covers exactly the objects the original name covered in
 that scene (so the expression still means only its target). `crog evaluate --phrasing heldout`
-evaluates a split rewritten this way. Each record draws from SeedSequence([seed,
-question_index]): the rewrite depends only on the seed and the record.
+evaluates a split rewritten this way. `--phrasing filler` instead keeps each sentence and inserts
+one or two of the file's filler words (hesitations, a name for the robot: words that add no
+meaning) at random word boundaries: the mask must not move. Each record draws from
+SeedSequence([seed, question_index]): the rewrite depends only on the seed and the record.
 """
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ HELDOUT_FILE = "heldout_phrasing.yaml"
 class HeldoutPhrasing:
     phrasing: phrasing.Phrasing
     everyday_names: dict[str, tuple[str, ...]]  # category -> held-out names
+    fillers: tuple[str, ...] = ()  # words that add no meaning
     path: str = ""
 
     def categories_called(self, name: str) -> set[str]:
@@ -58,10 +61,13 @@ def load_heldout(path: str | Path | None = None) -> HeldoutPhrasing:
                                    polite_start=tuple(raw["polite_start"]),
                                    polite_end=tuple(raw["polite_end"]), end_marks=marks)
         names = {c: tuple(str(n) for n in ns) for c, ns in raw["everyday_names"].items()}
+        fillers = tuple(str(w) for w in raw["fillers"])
+        if not fillers or any(len(w.split()) != 1 for w in fillers):
+            raise ValueError(f"fillers: one or more single words needed, got {list(fillers)}")
     except (KeyError, TypeError, AttributeError) as err:
         raise ValueError(f"{path}: malformed held-out phrasing ({type(err).__name__}: {err})"
                          ) from err
-    return HeldoutPhrasing(spoken, names, str(path))
+    return HeldoutPhrasing(spoken, names, fillers, str(path))
 
 
 def scene_graph_of(scene: dict, catalog) -> SceneGraph:
@@ -99,6 +105,22 @@ def rephrase(item: dict, graph: SceneGraph, heldout: HeldoutPhrasing, seed: int 
     np_text, _ = noun_phrase(s, graph, item["family"], rng)
     text, _ = phrasing.sentence(np_text, rng, heldout.phrasing)
     return {**item, "question": text, "phrasing": "heldout"}
+
+
+def with_fillers(text: str, rng: np.random.Generator, fillers: tuple[str, ...]) -> str:
+    """``text`` with one or two filler words at random word boundaries (either end included)."""
+    words = text.split()
+    for _ in range(int(rng.integers(1, 3))):
+        words.insert(int(rng.integers(len(words) + 1)), fillers[int(rng.integers(len(fillers)))])
+    return " ".join(words)
+
+
+def filler_questions(dataset, seed: int = 0, heldout: HeldoutPhrasing | None = None
+                     ) -> list[str]:
+    """Every item's own question of an OCIDVLGDataset with fillers inserted, in item order."""
+    fillers = (heldout or load_heldout()).fillers
+    return [with_fillers(item["question"], np.random.default_rng(np.random.SeedSequence(
+        [seed, int(item["question_index"])])), fillers) for item in dataset.items]
 
 
 def heldout_questions(dataset, seed: int = 0, heldout: HeldoutPhrasing | None = None,

@@ -255,12 +255,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--show-dir", default=None, help="folder for --show (default: next to --out)")
     p.add_argument("--cache-dir", default=None)
     p.add_argument("--phrasing", default="template",
-                   choices=("template", "heldout", "heldout-carriers"),
+                   choices=("template", "heldout", "heldout-carriers", "filler"),
                    help="template: the split's own sentences; heldout: the same targets in "
                         "carriers and everyday names training never sees (a generated set; "
                         "crog_ros.data.phrasing_heldout); heldout-carriers: held-out carriers, "
-                        "training names")
-    p.add_argument("--phrasing-seed", type=int, default=0, help="seed of --phrasing heldout")
+                        "training names; filler: the split's own sentences with one or two "
+                        "meaningless words (um, basically, a name for the robot) inserted")
+    p.add_argument("--phrasing-seed", type=int, default=0,
+                   help="seed of the --phrasing rewrite")
     p.add_argument("--update-checkpoint", action="store_true",
                    help="store the results in the checkpoint's metrics[<split>]")
     p.set_defaults(func=run)
@@ -291,12 +293,15 @@ def run(args) -> int:
                           max_samples=args.max_samples, cache_dir=args.cache_dir,
                           return_base=True)
     if args.phrasing != "template":  # same samples, sentences rewritten (never cached)
-        from crog_ros.data.phrasing_heldout import heldout_questions
+        from crog_ros.data.phrasing_heldout import filler_questions, heldout_questions
 
         from .tokenizer import tokenize_with_flags
 
-        questions = heldout_questions(base, args.phrasing_seed,
-                                      swap_names=args.phrasing == "heldout")
+        if args.phrasing == "filler":
+            questions = filler_questions(base, args.phrasing_seed)
+        else:
+            questions = heldout_questions(base, args.phrasing_seed,
+                                          swap_names=args.phrasing == "heldout")
         ds.sentences = [questions[int(i)] for i in ds.source_index]
         ds.tokens = tokenize_with_flags(ds.sentences, cfg.model.word_len, warn=False)[0].numpy()
     single = not args.all_components
