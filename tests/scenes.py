@@ -12,9 +12,11 @@ from crog_ros.sim.world import World, nominal_look
 LOOKS = ("clean", "sensor", "full")
 
 
-def render_scenes(seeds, distractors: int = 0, mode: str = "isolated", look: str = "clean"):
+def render_scenes(seeds, distractors: int = 0, mode: str = "isolated", look: str = "clean",
+                  instances=()):
     """[(rgb, depth, camera, uid segmentation, scene graph)] of 7-object scenes, arms
-    parked at home; ``distractors`` objects share the category of one chosen before them.
+    parked at home; ``distractors`` objects share the category of one chosen before them;
+    ``instances``: these instance labels are among the seven.
     ``look``: "clean" (the tidy world), "sensor" (a seeded camera pose jitter and sensor
     images under the nominal light and table) or "full" (also a seeded light and table). The
     segmentation is always the ideal one, under the camera that took the images."""
@@ -26,7 +28,8 @@ def render_scenes(seeds, distractors: int = 0, mode: str = "isolated", look: str
         builder = SceneBuilder(world)
         for seed in seeds:
             scene = builder.build(SceneRequest(seed=seed, num_objects=7, mode=mode,
-                                               distractors=distractors))
+                                               distractors=distractors,
+                                               instances=list(instances)))
             rng = np.random.default_rng(seed)
             if look != "clean":
                 drawn = world.vary(rng)

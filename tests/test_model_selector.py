@@ -247,3 +247,36 @@ def test_an_instruction_that_fits_several_objects_is_answered_as_ambiguous():
     plain_cfg = get_preset("crog-tiny", input_size=160)
     assert not postprocess({"mask": prob}, oa, (120, 160), plain_cfg, selector=sel,
                            selector_text=vec).matches
+
+
+def test_shipped_model_calls_the_mug_ambiguous_with_two_mugs_and_not_the_black_mug():
+    """Two mugs on the table: "the mug" fits both, so perception answers `ambiguous` with both
+    masks for the overlay (and so the executor never moves); "the black mug" fits one, and
+    perception answers it on the black mug."""
+    from scenes import render_scenes
+
+    from crog_ros.metrics import mask_iou
+    from crog_ros.model.predictor import Predictor
+    from crog_ros.perception import Perception, PerceptionError
+
+    perception = Perception(Predictor.load(num_threads=2))
+    ambiguous = answered = 0
+    scenes = render_scenes(range(TWO_MUG_SCENES), instances=("coffee_mug_1", "coffee_mug_2"))
+    for rgb, depth, _, seg, graph in scenes:
+        black = next(n.uid for n in graph.referable if n.label == "coffee_mug_2")
+        try:
+            perception.run(rgb, depth, "could you pick up the mug")
+        except PerceptionError as err:
+            if str(err).startswith("ambiguous: 2 objects match"):
+                ambiguous += 1
+                assert len(err.matches) == 2
+        try:
+            got = perception.run(rgb, depth, "could you pick up the black mug")
+            answered += mask_iou(got.mask, seg == black) >= 0.5
+        except PerceptionError as err:
+            assert not str(err).startswith("ambiguous"), err
+    assert ambiguous >= TWO_MUG_SCENES - 1 and answered >= TWO_MUG_SCENES - 1, (ambiguous,
+                                                                                answered)
+
+
+TWO_MUG_SCENES = 4
