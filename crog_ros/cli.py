@@ -15,6 +15,8 @@ SUBCOMMANDS = {
     "evaluate": ("crog_ros.model.evaluate", "evaluate a checkpoint on a dataset split"),
     "fit-selector": ("crog_ros.model.fit_selector", "refit the object selector of a network"),
     "predict": ("crog_ros.model.predict", "run a checkpoint on one RGB image and a text"),
+    "export": ("crog_ros.model.export", "export a checkpoint's network (ONNX) for the "
+               "onnxruntime / openvino backends"),
 }
 
 

@@ -28,6 +28,7 @@ import torch
 from crog_ros.grasp_candidates import geometric_grasps
 from crog_ros.metrics import EVALUATORS, GroundingGraspMeter, resolve_angle_gate
 
+from .backends import BACKENDS, DEFAULT_BACKEND, load_network, set_torch_threads
 from .predictor import decode_grasps_on_mask, postprocess
 from .transforms import CROGTrainDataset, normalize_batch, output_affine
 
@@ -47,14 +48,16 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
                      angle_gate: str | None = None, progress: bool = False, keep_records=False,
                      amp: bool = False, single_object: bool = True, selector=None,
                      vocabulary=None,
-                     evaluator: str = "project", mask_source: str = "pred"):
+                     evaluator: str = "project", mask_source: str = "pred", network=None):
     """Run the model on a ``keep_eval`` dataset; returns (summary dict in percent, records).
     ``single_object``: decode only the mask's most probable connected part (the predictor's
     default; False = the paper's decoding); ``selector``: an object selector that picks that
     part; ``vocabulary``: the training vocabulary (unknown words -> the unknown token, as the
     predictor does). ``evaluator``: "project" or "official" J@N
     (crog_ros.metrics). ``mask_source="gt"``: the grasp maps are decoded on the ground-truth
-    mask instead of the predicted one (the upper-bound row; its mIoU is 100 by definition)."""
+    mask instead of the predicted one (the upper-bound row; its mIoU is 100 by definition).
+    ``network``: the backend that runs the forward pass (model/backends.py; None = ``model``
+    in torch)."""
     if mask_source not in ("pred", "gt"):
         raise ValueError(f"evaluate_dataset: mask_source must be 'pred' or 'gt' ('gt-geometric'"
                          f" needs no network: evaluate_geometric), got {mask_source!r}")
@@ -79,9 +82,13 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
         toks = items["tokens"]
         if vocabulary is not None:
             toks = vocabulary.map(toks)
-        with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
-            act = model.activate(model(img, toks.to(device), items["image_index"].to(device)))
-        act = {k: v.float().cpu().numpy()[:, 0] for k, v in act.items()}
+        if network is not None:
+            act = {k: v[:, 0] for k, v in network.batch(img, toks, items["image_index"]).items()}
+        else:
+            with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
+                act = model.activate(model(img, toks.to(device),
+                                           items["image_index"].to(device)))
+            act = {k: v.float().cpu().numpy()[:, 0] for k, v in act.items()}
         sel_text = selector.encode_text(toks).numpy() if selector is not None else None
         for j, i in enumerate(b):
             i = int(i)
@@ -234,7 +241,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "spaced)")
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
+    p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (and the "
+                   "backend's own threads)")
+    p.add_argument("--interop-threads", type=int, default=None,
+                   help="torch.set_interop_threads (ONNX Runtime: inter-op threads)")
+    p.add_argument("--backend", default=DEFAULT_BACKEND, choices=BACKENDS,
+                   help=f"runs the network's forward pass (default {DEFAULT_BACKEND}; "
+                        "model/backends.py)")
+    p.add_argument("--exported", default=None,
+                   help="ONNX file of the checkpoint for onnxruntime / openvino (default: the "
+                        "export cache, written on first use; `crog export --format onnx`)")
     p.add_argument("--angle-gate", default=None, choices=("wrap", "crog"),
                    help="J@N angle gate of the project evaluator (default wrap; the official "
                         "evaluator has its own, crog)")
@@ -279,11 +295,15 @@ def run(args) -> int:
     from .predictor import default_checkpoint_path
 
     gate = resolve_angle_gate(args.evaluator, args.angle_gate)  # a contradiction fails first
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    set_torch_threads(args.threads, args.interop_threads)
     path = Path(args.checkpoint) if args.checkpoint else default_checkpoint_path()
     model, cfg, ckpt = model_from_checkpoint(path)
     model.to(args.device)
+    network = None
+    if args.backend != "torch" and args.mask_source != "gt-geometric":
+        network = load_network(args.backend, model, ckpt, exported=args.exported,
+                               device=args.device, num_threads=args.threads,
+                               interop_threads=args.interop_threads, source=str(path))
     selector = None if args.no_selector else selector_from_checkpoint(ckpt)
     vocabulary = vocabulary_from_checkpoint(ckpt)
     t0 = time.time()
@@ -308,7 +328,8 @@ def run(args) -> int:
                                         angle_gate=gate, progress=True,
                                         keep_records=True, single_object=single,
                                         selector=selector, vocabulary=vocabulary,
-                                        evaluator=args.evaluator, mask_source=args.mask_source)
+                                        evaluator=args.evaluator, mask_source=args.mask_source,
+                                        network=network)
     res["decoding"] = "single object" if single else "all components"
     if single and selector is not None:
         res["decoding"] += " + object selector"
@@ -316,6 +337,7 @@ def run(args) -> int:
     res["mask_source"] = args.mask_source
     res["evaluator"] = args.evaluator
     res["checkpoint"] = str(path)
+    res["backend"] = args.backend
     res["preset"] = cfg.name
     res["split"] = args.split
     res["phrasing"] = args.phrasing

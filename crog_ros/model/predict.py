@@ -10,6 +10,8 @@ from pathlib import Path
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    from .backends import BACKENDS, DEFAULT_BACKEND
+
     p = subparsers.add_parser("predict", help="predict mask and grasps for one image and text",
                               description=__doc__)
     p.add_argument("--rgb", required=True, help="colour image (PNG/JPEG)")
@@ -19,8 +21,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None, help="default: models/crog_cpu_default.pt")
     p.add_argument("--out", default=None, help="overlay PNG to write")
     p.add_argument("--top-k", type=int, default=5)
-    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--threads", type=int, default=None, help="torch (and the backend's) CPU "
+                   "threads")
+    p.add_argument("--interop-threads", type=int, default=None, help="torch inter-op threads")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--backend", default=DEFAULT_BACKEND, choices=BACKENDS,
+                   help=f"runs the network's forward pass (default {DEFAULT_BACKEND}; "
+                        "model/backends.py)")
+    p.add_argument("--exported", default=None,
+                   help="ONNX file of the checkpoint for onnxruntime / openvino (default: the "
+                        "export cache, written on first use; `crog export --format onnx`)")
     p.add_argument("--no-selector", action="store_true",
                    help="decode without the checkpoint's object selector (the network alone)")
     p.set_defaults(func=run)
@@ -46,7 +56,8 @@ def run(args) -> int:
             raise ValueError(f"depth {depth.shape[1]}x{depth.shape[0]} does not match colour "
                              f"{rgb.shape[1]}x{rgb.shape[0]}")
     pred = Predictor.load(args.checkpoint, device=args.device, num_threads=args.threads,
-                          use_selector=not args.no_selector)
+                          use_selector=not args.no_selector, backend=args.backend,
+                          exported=args.exported, interop_threads=args.interop_threads)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = pred.predict(rgb, args.text, top_k=args.top_k)
@@ -54,6 +65,7 @@ def run(args) -> int:
         print(f"warning: {w.message}", file=sys.stderr)
     out = {
         "text": res.text,
+        "backend": args.backend,
         "mask_area": int(res.mask.sum()),
         "grounding_score": round(float(res.score), 4),
         "truncated": bool(res.truncated),

@@ -29,6 +29,11 @@ instead of guessing.
 
 Words outside the checkpoint's training vocabulary are mapped to the unknown token before the
 network and the selector read the text (model/vocab.py).
+
+The forward pass runs on the backend chosen at load (``backend``: torch, onnxruntime, openvino;
+model/backends.py); everything else is this module's code for all of them. ``predict(...,
+timer=StageTimer())`` charges its time to the stages preprocess (letterbox, normalise,
+tokens), forward, selector and decode (crog_ros/timing.py).
 """
 from __future__ import annotations
 
@@ -41,7 +46,9 @@ import numpy as np
 import torch
 
 from crog_ros import grasp as G
+from crog_ros.timing import StageTimer, stage
 
+from .backends import DEFAULT_BACKEND, Network, TorchNetwork, set_torch_threads
 from .config import CROGConfig
 from .selector import ObjectSelector, select_object
 from .tokenizer import TruncationWarning, tokenize_with_flags
@@ -110,21 +117,31 @@ class Decoded:
 def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[int, int],
                 cfg: CROGConfig, top_k: int | None = 5, gate_px: int = GATE_PX,
                 single_object: bool = True, selector: ObjectSelector | None = None,
-                selector_text: np.ndarray | None = None) -> Decoded:
+                selector_text: np.ndarray | None = None,
+                timer: StageTimer | None = None) -> Decoded:
     """Activated stride-4 maps (each (h, w) float32) -> the decoded answer.
 
     ``single_object`` (default) keeps only the mask's most probable connected part, and grasps
     are decoded on it alone; False gives the paper's decoding (every pixel over the threshold).
     ``selector`` + ``selector_text`` (with ``single_object``): the object selector picks the
-    part first, and the mask probability is gated to it (model/selector.py).
+    part first, and the mask probability is gated to it (model/selector.py). ``timer``: the
+    selector's time goes to stage "selector", the rest to "decode".
     """
+    with stage(timer, "decode"):
+        return _postprocess(act, out_aff, shape, cfg, top_k, gate_px, single_object, selector,
+                            selector_text, timer)
+
+
+def _postprocess(act, out_aff, shape, cfg, top_k, gate_px, single_object, selector,
+                 selector_text, timer) -> Decoded:
     dc = cfg.decode
     h, w = shape
     stride4 = act["mask"]
     matches: list[np.ndarray] = []
     if single_object:
         if selector is not None and selector_text is not None:
-            sel = select_object(act, selector, selector_text, min_peak=dc.mask_threshold)
+            with stage(timer, "selector"):
+                sel = select_object(act, selector, selector_text, min_peak=dc.mask_threshold)
             stride4 = sel.prob
             if dc.detect_ambiguity:
                 matches = close_matches(sel.parts, sel.weights, dc.ambiguity_ratio)
@@ -200,11 +217,13 @@ class Predictor:
     def __init__(self, model, cfg: CROGConfig, checkpoint: dict | None = None, device="cpu",
                  num_threads: int | None = None, single_object: bool = True,
                  use_selector: bool = True, selector: ObjectSelector | None = None,
-                 vocabulary: Vocabulary | None = None):
+                 vocabulary: Vocabulary | None = None, network: Network | None = None):
         if num_threads:
             torch.set_num_threads(int(num_threads))
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
+        # the forward pass (model/backends.py); the eager module unless another was loaded
+        self.network = network or TorchNetwork(self.model)
         self.cfg = cfg
         self.single_object = single_object
         # the checkpoint's object selector (None when it has none, or when switched off)
@@ -216,6 +235,8 @@ class Predictor:
                                 if k not in ("state_dict", "selector_state", "optimizer",
                                              "config_obj")}
         s = cfg.model.input_size
+        # per-request buffers, reused: the letterboxed uint8 image and the network input
+        self._letterboxed = np.empty((s, s, 3), np.uint8)
         self._img = torch.empty((1, 3, s, s), dtype=torch.float32, device=self.device)
         self._mean = torch.tensor(CLIP_MEAN, device=self.device).view(3, 1, 1) * 255.0
         self._std = torch.tensor(CLIP_STD, device=self.device).view(3, 1, 1) * 255.0
@@ -223,7 +244,14 @@ class Predictor:
 
     @classmethod
     def load(cls, path=None, device="cpu", num_threads: int | None = None,
-             single_object: bool = True, use_selector: bool = True) -> Predictor:
+             single_object: bool = True, use_selector: bool = True,
+             backend: str = DEFAULT_BACKEND, exported=None,
+             interop_threads: int | None = None) -> Predictor:
+        """``backend`` runs the forward pass (model/backends.py); ``exported``: its ONNX file
+        for onnxruntime / openvino (None = the export cache, exported on first use).
+        ``num_threads`` / ``interop_threads``: torch's intra-/inter-op threads, and the
+        backend's own (ONNX Runtime intra/inter, OpenVINO inference threads)."""
+        from .backends import load_network
         from .checkpoint import (
             model_from_checkpoint,
             selector_from_checkpoint,
@@ -236,11 +264,15 @@ class Predictor:
                 f"checkpoint not found: {path}" + (" (the shipped default is created by "
                                                    "`crog train`, see models/README.md)"
                                                    if path.name == DEFAULT_CHECKPOINT else ""))
+        set_torch_threads(num_threads, interop_threads)
         model, cfg, ckpt = model_from_checkpoint(path, map_location="cpu")
+        network = load_network(backend, model, ckpt, exported=exported, device=device,
+                               num_threads=num_threads, interop_threads=interop_threads,
+                               source=str(path))
         pred = cls(model, cfg, ckpt, device=device, num_threads=num_threads,
                    single_object=single_object, use_selector=use_selector,
                    selector=selector_from_checkpoint(ckpt),
-                   vocabulary=vocabulary_from_checkpoint(ckpt))
+                   vocabulary=vocabulary_from_checkpoint(ckpt), network=network)
         if pred.object_words is None:  # format 1: the built-in catalog it was trained on
             from crog_ros.sim.catalog import Catalog
 
@@ -282,27 +314,32 @@ class Predictor:
         return toks.to(self.device), flags[0]
 
     @torch.inference_mode()
-    def raw_maps(self, rgb: np.ndarray, text: str) -> tuple[dict[str, np.ndarray], bool]:
+    def raw_maps(self, rgb: np.ndarray, text: str, timer: StageTimer | None = None,
+                 ) -> tuple[dict[str, np.ndarray], bool]:
         """Activated stride-4 maps for one image and text (letterbox + forward); with a
         selector also its (hidden,) summary of the text as ``selector_text``."""
-        fwd, _ = self._affine(*rgb.shape[:2])
-        lb = letterbox_image(np.ascontiguousarray(rgb), fwd, self.cfg.model.input_size)
-        x = torch.from_numpy(lb).to(self.device).permute(2, 0, 1)
-        self._img[0].copy_(x).sub_(self._mean).div_(self._std)
-        toks, cut = self.tokens(text)
-        act = self.model.activate(self.model(self._img, toks))
-        maps = {k: v[0, 0].float().cpu().numpy() for k, v in act.items()}
+        with stage(timer, "preprocess"):
+            fwd, _ = self._affine(*rgb.shape[:2])
+            # cv2 reads a strided view (a camera message's rows) as it is: no copy first
+            lb = letterbox_image(rgb, fwd, self.cfg.model.input_size, out=self._letterboxed)
+            x = torch.from_numpy(lb).to(self.device).permute(2, 0, 1)
+            self._img[0].copy_(x).sub_(self._mean).div_(self._std)
+            toks, cut = self.tokens(text)
+        with stage(timer, "forward"):
+            maps = {k: v[0, 0] for k, v in self.network(self._img, toks).items()}
         if self.selector is not None:
-            maps["selector_text"] = self.selector.encode_text(toks.cpu())[0].numpy()
+            with stage(timer, "selector"):
+                maps["selector_text"] = self.selector.encode_text(toks.cpu())[0].numpy()
         return maps, cut
 
-    def predict(self, rgb: np.ndarray, text: str, top_k: int = 5) -> Prediction:
+    def predict(self, rgb: np.ndarray, text: str, top_k: int = 5,
+                timer: StageTimer | None = None) -> Prediction:
         text = self.check_inputs(rgb, text)
-        act, cut = self.raw_maps(rgb, text)
+        act, cut = self.raw_maps(rgb, text, timer)
         _, out_aff = self._affine(*rgb.shape[:2])
         dec = postprocess(act, out_aff, rgb.shape[:2], self.cfg, top_k,
                           single_object=self.single_object, selector=self.selector,
-                          selector_text=act.get("selector_text"))
+                          selector_text=act.get("selector_text"), timer=timer)
         matches = [unwarp_map(m.astype(np.float32), out_aff, rgb.shape[:2]) > 0.5
                    for m in dec.matches] if len(dec.matches) > 1 else []
         return Prediction(mask=dec.mask, mask_prob=dec.prob, grasps=dec.grasps,

@@ -68,9 +68,12 @@ def output_affine(fwd: np.ndarray, stride: int = 4) -> np.ndarray:
     return m
 
 
-def letterbox_image(rgb: np.ndarray, fwd: np.ndarray, size: int) -> np.ndarray:
+def letterbox_image(rgb: np.ndarray, fwd: np.ndarray, size: int,
+                    out: np.ndarray | None = None) -> np.ndarray:
+    """``rgb`` warped by ``fwd`` into a size x size uint8 image (into ``out`` when given, a
+    reusable (size, size, 3) uint8 buffer)."""
     border = tuple(float(m * 255) for m in CLIP_MEAN)
-    return cv2.warpAffine(rgb, fwd, (size, size), flags=cv2.INTER_CUBIC,
+    return cv2.warpAffine(rgb, fwd, (size, size), dst=out, flags=cv2.INTER_CUBIC,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=border)
 
 
@@ -88,7 +91,7 @@ def unwarp_map(m: np.ndarray, out_aff: np.ndarray, shape: tuple[int, int],
                interp: int = cv2.INTER_LINEAR, border: float = 0.0) -> np.ndarray:
     """Output-grid map (h, w) -> original (H, W) pixels, given ``output_affine(fwd)``."""
     h, w = shape
-    return cv2.warpAffine(m.astype(np.float32), out_aff, (w, h),
+    return cv2.warpAffine(np.asarray(m, np.float32), out_aff, (w, h),
                           flags=interp | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=float(border))
 
