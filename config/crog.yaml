@@ -22,8 +22,11 @@ arm:
 perception:
   ros__parameters:
     checkpoint: ''
+    backend: torch
+    exported_model: ''
     device: cpu
     num_threads: 2
+    interop_threads: 0
     top_k: 5
     min_grounding_score: 0.3
     single_object: true

@@ -68,17 +68,23 @@ class Perception:
         self.min_grounding_score = float(min_grounding_score)
         self.max_chars = int(max_chars)
 
-    def run(self, rgb: np.ndarray, depth: np.ndarray | None, text: str) -> PerceptionResult:
+    def run(self, rgb: np.ndarray, depth, text: str, timer=None) -> PerceptionResult:
+        """``depth``: the registered depth image, its (H, W) shape (CROG reads colour only;
+        depth is only checked for registration, so a caller need not convert it), or None.
+        ``timer``: a crog_ros.timing.StageTimer the predictor charges its stages to."""
         instruction, cut = clean_instruction(text, self.max_chars)
         warnings = []
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise PerceptionError(
                 f"colour image must be uint8 (H, W, 3), got {rgb.dtype} {rgb.shape}")
-        if depth is not None and depth.shape != rgb.shape[:2]:
-            raise PerceptionError(f"depth {depth.shape[1]}x{depth.shape[0]} does not match colour "
+        dshape = None if depth is None else tuple(
+            depth if isinstance(depth, tuple) else depth.shape)
+        if dshape is not None and dshape != rgb.shape[:2]:
+            raise PerceptionError(f"depth {dshape[1]}x{dshape[0]} does not match colour "
                                   f"{rgb.shape[1]}x{rgb.shape[0]}: register depth to colour")
         check_object_word(instruction, getattr(self.predictor, "object_words", None))
-        pred = self.predictor.predict(rgb, instruction, top_k=self.top_k)
+        timed = {} if timer is None else {"timer": timer}
+        pred = self.predictor.predict(rgb, instruction, top_k=self.top_k, **timed)
         truncated = cut or bool(pred.truncated)
         if truncated:
             raise PerceptionError(f"instruction too long for the model (more than "

@@ -10,7 +10,7 @@ def test_help_lists_every_subcommand_without_loading_torch():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=60).stdout
     assert "LOADED False False" in out
-    for name in ("data", "train", "evaluate", "fit-selector", "predict"):
+    for name in ("data", "train", "evaluate", "fit-selector", "predict", "export"):
         assert name in out
 
 

@@ -29,10 +29,15 @@ import json
 import logging
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
+if TYPE_CHECKING:
+    import torch
+
+# torch is imported where it is used: the names above (BACKENDS, DEFAULT_BACKEND) are read by
+# argument parsers and node parameter tables that must not pay for loading it
 log = logging.getLogger(__name__)
 
 BACKENDS = ("torch", "onnxruntime", "openvino")
@@ -72,6 +77,8 @@ def available_backends() -> list[str]:
 def set_torch_threads(num_threads: int | None = None, interop_threads: int | None = None):
     """torch intra-op and inter-op thread counts. The inter-op pool can be sized only once per
     process, before any parallel work: asking for another size later is an error, not ignored."""
+    import torch
+
     if num_threads:
         torch.set_num_threads(int(num_threads))
     if interop_threads and torch.get_num_interop_threads() != int(interop_threads):
@@ -139,13 +146,14 @@ class TorchNetwork(Network):
     def __init__(self, model: torch.nn.Module):
         self.model = model.eval()
 
-    @torch.inference_mode()
     def __call__(self, image, tokens):
         return self.batch(image, tokens)
 
-    @torch.inference_mode()
     def batch(self, image, tokens, image_index=None):
-        act = self.model.activate(self.model(image, tokens, image_index))
+        import torch
+
+        with torch.inference_mode():
+            act = self.model.activate(self.model(image, tokens, image_index))
         return {k: v.float().cpu().numpy() for k, v in act.items()}
 
 
@@ -260,6 +268,8 @@ def load_network(backend: str, model: torch.nn.Module, ckpt: dict, exported=None
     network is exported on first use. BackendError for an unknown or missing backend, a
     device other than the CPU for an exported backend, a missing ``exported`` file, or one that
     does not match ``ckpt``."""
+    import torch
+
     check_backend(backend)
     if backend == "torch":
         return TorchNetwork(model)

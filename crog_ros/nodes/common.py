@@ -235,6 +235,61 @@ class RequestWorker:
         self._thread.join(timeout=timeout)
 
 
+class LatestJobWorker:
+    """Runs jobs in a thread of its own, at a lower CPU priority (``nice`` steps above the
+    process; Linux sets niceness per thread), newest first: a job still waiting when a newer
+    one arrives is dropped and counted in ``skipped``. For work that must not delay an answer
+    and whose stale results nobody needs (the overlay image of an answer already out)."""
+
+    def __init__(self, name: str, on_error, nice: int = 10):
+        self._on_error = on_error
+        self._nice = int(nice)
+        self._job = None
+        self._cv = threading.Condition()
+        self._halt = False
+        self.skipped = 0
+        self.last_ms: float | None = None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, job) -> None:
+        with self._cv:
+            if self._job is not None:
+                self.skipped += 1
+            self._job = job
+            self._cv.notify()
+
+    def _lower_priority(self) -> None:
+        try:
+            tid = threading.get_native_id()
+            now = os.getpriority(os.PRIO_PROCESS, tid)
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, now + self._nice))
+        except (OSError, AttributeError):  # not Linux, or not permitted: normal priority
+            pass
+
+    def _run(self) -> None:
+        self._lower_priority()
+        while True:
+            with self._cv:
+                while self._job is None and not self._halt:
+                    self._cv.wait(0.1)
+                if self._halt:
+                    return
+                job, self._job = self._job, None
+            t0 = time.perf_counter()
+            try:
+                job()
+            except Exception as err:  # noqa: BLE001 - a failed side job must not end the thread
+                self._on_error(err)
+            self.last_ms = (time.perf_counter() - t0) * 1e3
+
+    def stop(self, timeout: float = 1.0) -> None:
+        with self._cv:
+            self._halt = True
+            self._cv.notify()
+        self._thread.join(timeout=timeout)
+
+
 def resolve(node, future, value) -> None:
     """Complete an rclpy Future from a worker thread and wake the node's executor, so the
     coroutine (service or action callback) awaiting it resumes now, not at the next message."""

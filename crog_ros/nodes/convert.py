@@ -4,6 +4,8 @@ Keeping these out of the node classes means every encoding rule is tested withou
 """
 from __future__ import annotations
 
+import array as _array
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose, PoseStamped
@@ -30,40 +32,67 @@ def sec_to_stamp(t: float) -> Time:
     return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
 
 
-def _pixels(msg: Image, dtype, channels: int) -> np.ndarray:
-    itemsize = np.dtype(dtype).itemsize
-    row = msg.width * channels * itemsize
+def check_image(msg: Image, encodings: tuple[str, ...], what: str) -> None:
+    """ImageError unless ``msg`` has one of ``encodings`` and a consistent size, step and
+    buffer: what a frame buffer checks on receipt, without touching the pixels."""
+    if msg.encoding not in encodings:
+        raise ImageError(f"unsupported {what} encoding '{msg.encoding}' (use "
+                         f"{' or '.join(encodings)})")
+    channels, dtype = _LAYOUT[msg.encoding]
+    _check_size(msg, np.dtype(dtype).itemsize * channels)
+
+
+_LAYOUT = {"rgb8": (3, np.uint8), "bgr8": (3, np.uint8), "mono8": (1, np.uint8),
+           "32FC1": (1, np.float32), "16UC1": (1, np.uint16), "32SC1": (1, np.int32)}
+
+
+def _check_size(msg: Image, pixel_bytes: int) -> int:
+    row = msg.width * pixel_bytes
     if msg.height == 0 or msg.width == 0:
         raise ImageError("empty image (0 rows or columns)")
     if msg.step < row:
         raise ImageError(f"step {msg.step} is smaller than a row of {row} bytes")
     if len(msg.data) < msg.step * msg.height:
         raise ImageError(f"data has {len(msg.data)} bytes, expected {msg.step * msg.height}")
-    buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)[: msg.step * msg.height]
+    return row
+
+
+def _pixels(msg: Image, dtype, channels: int, copy: bool = True) -> np.ndarray:
+    """The pixels of ``msg``: a contiguous array of their own (``copy``), or a read-only view
+    of the message's buffer (no copy at all; it lives as long as the message)."""
+    itemsize = np.dtype(dtype).itemsize
+    row = _check_size(msg, channels * itemsize)
+    buf = np.frombuffer(msg.data, dtype=np.uint8)[: msg.step * msg.height]
     rows = buf.reshape(msg.height, msg.step)[:, :row]
     big = bool(msg.is_bigendian)
-    arr = rows.copy().view(np.dtype(dtype).newbyteorder(">" if big else "<"))
+    arr = rows.view(np.dtype(dtype).newbyteorder(">" if big else "<"))
     shape = (msg.height, msg.width, channels) if channels > 1 else (msg.height, msg.width)
-    return arr.reshape(shape).astype(dtype, copy=False)
+    arr = arr.reshape(shape)
+    if copy or arr.dtype != np.dtype(dtype):  # another byte order: astype copies anyway
+        return np.array(arr, dtype=dtype, order="C")
+    arr.flags.writeable = False
+    return arr
 
 
-def color_from_msg(msg: Image) -> np.ndarray:
-    """RGB uint8 (H, W, 3) from an rgb8 or bgr8 image."""
+def color_from_msg(msg: Image, copy: bool = True) -> np.ndarray:
+    """RGB uint8 (H, W, 3) from an rgb8 or bgr8 image. ``copy=False``: an rgb8 image as a
+    read-only view of the message's buffer (bgr8 is always converted)."""
     if msg.encoding not in COLOR_ENCODINGS:
         raise ImageError(f"unsupported colour encoding '{msg.encoding}' (use rgb8 or bgr8)")
-    img = _pixels(msg, np.uint8, 3)
-    return np.ascontiguousarray(img[..., ::-1]) if msg.encoding == "bgr8" else img
+    if msg.encoding == "bgr8":
+        return np.ascontiguousarray(_pixels(msg, np.uint8, 3, copy=False)[..., ::-1])
+    return _pixels(msg, np.uint8, 3, copy=copy)
 
 
 def depth_from_msg(msg: Image) -> np.ndarray:
     """Depth in metres, float32 (H, W), 0 = invalid, from 32FC1 (m) or 16UC1 (mm)."""
     if msg.encoding == "32FC1":
-        raw = _pixels(msg, np.float32, 1)
+        raw = _pixels(msg, np.float32, 1, copy=False)
     elif msg.encoding == "16UC1":
-        raw = _pixels(msg, np.uint16, 1)
+        raw = _pixels(msg, np.uint16, 1, copy=False)
     else:
         raise ImageError(f"unsupported depth encoding '{msg.encoding}' (use 32FC1 or 16UC1)")
-    return depth_to_metres(raw, msg.encoding)
+    return depth_to_metres(raw, msg.encoding)  # a new array (invalid pixels set to 0)
 
 
 def image_msg(array: np.ndarray, encoding: str, header=None) -> Image:
@@ -76,20 +105,23 @@ def image_msg(array: np.ndarray, encoding: str, header=None) -> Image:
     msg.encoding = encoding
     msg.is_bigendian = 0
     msg.step = array.strides[0]
-    msg.data = array.tobytes()
+    # one copy, numpy buffer -> the message's array.array (bytes would be copied twice)
+    data = _array.array("B")
+    data.frombytes(array.reshape(-1).view(np.uint8))
+    msg.data = data
     return msg
 
 
 def mask_msg(mask: np.ndarray, header=None) -> Image:
     """mono8 image of a boolean mask: 255 = object, 0 = background."""
-    return image_msg(np.asarray(mask, bool).astype(np.uint8) * 255, "mono8", header)
+    return image_msg(np.asarray(mask, bool).view(np.uint8) * np.uint8(255), "mono8", header)
 
 
 def mask_from_msg(msg: Image) -> np.ndarray:
     """Boolean (H, W) mask of a mono8 image (any non-zero pixel is the object)."""
     if msg.encoding != "mono8":
         raise ImageError(f"mask encoding {msg.encoding!r}, expected mono8")
-    return _pixels(msg, np.uint8, 1) > 0
+    return _pixels(msg, np.uint8, 1, copy=False) > 0
 
 
 def int32_from_msg(msg: Image) -> np.ndarray:

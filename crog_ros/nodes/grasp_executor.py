@@ -113,7 +113,8 @@ def _defaults() -> dict[str, Param]:
                                 "ranked grasp", 1, 10),
         "frame_buffer": Param(30, "depth frames and masks kept to match a request's frame",
                               1, 1000),
-        "input_wait": Param(2.0, "s (wall) a request waits for its camera_info/depth to arrive",
+        "input_wait": Param(2.0, "s (wall) a request waits for its camera_info/depth (and its "
+                                  "mask, when it has one) to arrive",
                             0.0, 60.0),
         "goal_tolerance": Param(0.01, "rad; a segment is done when every joint is this close "
                                 "to its last setpoint (the gripper acts only then)", 0.0001, 1.0),
@@ -337,14 +338,27 @@ class GraspExecutorNode(Node):
                     raise
                 time.sleep(0.01)
 
+    def _mask_for(self, stamp: float, wait: bool):
+        """The target mask of the request's frame, or None (the grasp rectangle alone then
+        gives the depth). Perception publishes /crog/grasps before /crog/mask, so a request
+        with a mask (mask_area > 0) waits for it, up to input_wait."""
+        deadline = time.monotonic() + (float(self.params["input_wait"]) if wait else 0.0)
+        while True:
+            try:
+                return self._frame_for(self._masks, stamp, 1e-6)
+            except TaskError:
+                if time.monotonic() > deadline or self._halt.is_set():
+                    if wait:
+                        self.get_logger().warn("no /crog/mask for the request's frame within "
+                                               "input_wait: planning without the mask")
+                    return None
+                time.sleep(0.005)
+
     def _run(self, req: ReferringGrasp):
         self._status(req, TaskStatus.PLANNING)
         stamp = stamp_to_sec(req.header.stamp)
         camera, depth = self._inputs(stamp)
-        try:
-            mask = self._frame_for(self._masks, stamp, 1e-6)
-        except TaskError:
-            mask = None  # the grasp rectangle alone then gives the depth
+        mask = self._mask_for(stamp, wait=req.mask_area > 0)
         max_age = float(self.params["joint_state_timeout"])
         choice = self.pick.arm_for(req.request_id) or self.params["arm"]
         allowed = [a for a in self.arms if not self._stopped[a]]
