@@ -25,7 +25,7 @@ $(VENV)/.torch-stamp:
 
 $(VENV)/.deps-stamp: $(VENV)/.torch-stamp setup.py tools/requirements-ros-build.txt
 	$(PIP) install -r tools/requirements-ros-build.txt
-	$(PIP) install -e '.[test]'
+	$(PIP) install -e '.[test,fast]'
 	touch $@
 
 $(VENV)/.msgs-stamp: $(VENV)/.deps-stamp $(MSG_SOURCES)

@@ -49,7 +49,9 @@ setup(
         "ros-jazzy-ament-index-python",
     ],
     # colcon: tests/test_colcon_build.py runs the README's full-install build
-    extras_require={"test": ["pytest", "ruff", "colcon-common-extensions==0.3.0"]},
+    # fast: the onnxruntime / openvino inference backends and `crog export` (model/backends.py)
+    extras_require={"test": ["pytest", "ruff", "colcon-common-extensions==0.3.0"],
+                    "fast": ["onnxruntime==1.32.0", "openvino==2026.5.0", "onnx==1.23.2"]},
     zip_safe=True,
     maintainer="crog_ros developers",
     maintainer_email="crog-ros@example.org",

@@ -1,0 +1,156 @@
+"""Inference backends (model/backends.py): the exported network answers like torch, and every
+way of asking for a backend that cannot run is a clear error, never a silent fall-back.
+
+Parity (issue 18's tolerance, model/parity.py): masks IoU >= 0.99 and best-grasp centres within
+2 px of torch's, on 50 samples of generated scenes with the shipped model (a format-1
+checkpoint with the scene-context add-ons and a selector). The same check on a dataset's test
+split: tools/backend_parity.py.
+"""
+import numpy as np
+import pytest
+import torch
+
+from crog_ros.cli import main
+from crog_ros.model import backends
+from crog_ros.model.backends import BackendError, available_backends, network_fingerprint
+from crog_ros.model.checkpoint import load_checkpoint, save_checkpoint
+from crog_ros.model.crog import CROG
+from crog_ros.model.fake import fake_samples
+from crog_ros.model.predictor import Predictor, default_checkpoint_path
+from crog_ros.model.presets import get_preset
+from crog_ros.model.selector import ObjectSelector
+
+EXPORTED = [b for b in available_backends() if b != "torch"]
+needs_export = pytest.mark.skipif(not EXPORTED, reason="no exported backend installed (pip "
+                                                       "install -e '.[fast]')")
+
+
+def tiny_checkpoint(path, seed: int, **meta):
+    """A format-2 crog-tiny checkpoint with every scene-context add-on and a selector."""
+    torch.manual_seed(seed)
+    cfg = get_preset("crog-tiny", category_classes=5, category_prior=True, instance_classes=7,
+                     instance_prior=True, spatial_prior=True, proj_skip=(8, 4))
+    m = cfg.model
+    return save_checkpoint(path, CROG(cfg).eval(), cfg,
+                           selector=ObjectSelector(m.vocab_size, m.selector_embed,
+                                                   m.selector_hidden), **meta)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    pytest.importorskip("onnx")
+    tmp = tmp_path_factory.mktemp("tiny_backends")
+    ckpt = tiny_checkpoint(tmp / "tiny.pt", 0)
+    onnx_file = tmp / "tiny.onnx"
+    assert main(["export", "--format", "onnx", "--checkpoint", str(ckpt), "--out",
+                 str(onnx_file)]) == 0
+    return tmp, ckpt, onnx_file
+
+
+@needs_export
+def test_a_tiny_export_computes_the_same_maps_in_every_backend(tiny):
+    _, ckpt, onnx_file = tiny
+    ref = Predictor.load(ckpt)
+    rgbs = [s["img"] for s in fake_samples(3, (120, 160), seed=3)]
+    for name in EXPORTED:
+        pred = Predictor.load(ckpt, backend=name, exported=onnx_file)
+        assert pred.network.name == name and pred.selector is not None
+        for rgb in rgbs:
+            a, _ = ref.raw_maps(rgb, "pick the red box")
+            b, _ = pred.raw_maps(rgb, "pick the red box")
+            assert set(a) == set(b) >= {"mask", "qua", "sin", "cos", "wid", "category",
+                                        "instance", "anchor", "selector_text"}
+            for k in a:
+                np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{name} {k}")
+
+
+@needs_export
+def test_an_export_of_another_network_or_no_export_is_refused(tiny):
+    tmp, ckpt, onnx_file = tiny
+    other = tiny_checkpoint(tmp / "other.pt", 1)
+    for name in EXPORTED:
+        with pytest.raises(BackendError, match="exported from another network"):
+            Predictor.load(other, backend=name, exported=onnx_file)
+        with pytest.raises(BackendError, match="not found: write it with `crog export"):
+            Predictor.load(ckpt, backend=name, exported=tmp / "missing.onnx")
+        with pytest.raises(BackendError, match="runs on the CPU"):
+            Predictor.load(ckpt, backend=name, exported=onnx_file, device="meta")
+    import onnx
+
+    proto = onnx.load(str(onnx_file))
+    del proto.metadata_props[:]
+    plain = tmp / "plain.onnx"
+    onnx.save(proto, str(plain))
+    for name in EXPORTED:
+        with pytest.raises(BackendError, match="not a crog_ros export"):
+            Predictor.load(ckpt, backend=name, exported=plain)
+
+
+def test_a_fingerprint_reads_weights_and_model_config_only(tmp_path):
+    a = load_checkpoint(tiny_checkpoint(tmp_path / "a.pt", 0))
+    b = load_checkpoint(tiny_checkpoint(tmp_path / "b.pt", 0, metrics={"test": {"miou": 9}}))
+    half = load_checkpoint(tiny_checkpoint(tmp_path / "h.pt", 0, half=True))
+    assert network_fingerprint(a) == network_fingerprint(b)
+    assert network_fingerprint(half) != network_fingerprint(a)  # rounded weights differ
+    a["state_dict"] = dict(a["state_dict"])
+    key = next(k for k, v in a["state_dict"].items() if v.is_floating_point())
+    a["state_dict"][key] = a["state_dict"][key] + 1e-3
+    assert network_fingerprint(a) != network_fingerprint(b)
+
+
+def test_unknown_or_uninstalled_backends_are_clear_errors(tmp_path, monkeypatch, capsys):
+    ckpt = tiny_checkpoint(tmp_path / "t.pt", 0)
+    with pytest.raises(BackendError, match="unknown backend 'tensorrt': choose one of torch, "
+                                           "onnxruntime, openvino"):
+        Predictor.load(ckpt, backend="tensorrt")
+    monkeypatch.setattr(backends, "_PACKAGE", {"onnxruntime": "no_such_package_crog",
+                                               "openvino": "no_such_package_crog"})
+    assert available_backends() == ["torch"]
+    for name in ("onnxruntime", "openvino"):
+        with pytest.raises(BackendError, match=f"backend '{name}' needs the Python package "
+                                               "'no_such_package_crog', which is not "
+                                               "installed: pip install"):
+            Predictor.load(ckpt, backend=name)
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "x.png"), np.zeros((48, 64, 3), np.uint8))
+    assert main(["predict", "--rgb", str(tmp_path / "x.png"), "--text", "the mug",
+                 "--backend", "openvino", "--checkpoint", str(ckpt)]) == 2
+    assert "'openvino' needs the Python package" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["predict", "--rgb", "x.png", "--text", "t", "--backend", "tensorrt"])
+
+
+@pytest.fixture(scope="module")
+def shipped(tmp_path_factory):
+    """torch and every exported backend on the shipped checkpoint (exported once)."""
+    if not default_checkpoint_path().is_file():
+        pytest.skip("the shipped checkpoint is not in this checkout")
+    cache = tmp_path_factory.mktemp("export_cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("CROG_CACHE_DIR", str(cache))
+        preds = {name: Predictor.load(backend=name, num_threads=2) for name in
+                 ["torch", *EXPORTED]}
+    return preds
+
+
+@needs_export
+def test_every_backend_matches_torch_on_fifty_generated_samples(shipped):
+    from scenes import render_scenes
+
+    from crog_ros.data.expressions import generate_expression
+    from crog_ros.data.phrasing import IMPERATIVE
+    from crog_ros.model.parity import parity
+
+    rng = np.random.default_rng(18)
+    samples = []
+    for rgb, _, _, _, graph in render_scenes(range(1800, 1805)):
+        for _ in range(10):
+            samples.append((rgb, generate_expression(graph, rng=rng, carriers=IMPERATIVE).text))
+    report = parity(shipped, samples)
+    assert report["samples"] == 50
+    for name, res in report["backends"].items():
+        assert res["ok"], (name, res)
+        assert res["min_mask_iou"] >= 0.99 and res["max_centre_px"] <= 2.0, (name, res)
+    # the samples are not trivial: torch finds an object and a grasp in most
+    assert report["reference_with_mask"] >= 35 and report["reference_with_grasp"] >= 35
