@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.qos import qos_profile_sensor_data
 from ros_harness import RosClient, RosProcesses
 from scenes import render_scenes
@@ -68,6 +69,7 @@ def perception():
     c.grasps = c.collect(ReferringGrasp, "/crog/grasps", EVENT_QOS)
     c.masks = c.collect(Image, "/crog/mask", RELIABLE_QOS)
     c.overlays = c.collect(Image, "/crog/overlay", RELIABLE_QOS)
+    c.timing = c.collect(DiagnosticStatus, "/crog/perception_timing", EVENT_QOS)
     c.instr = c.node.create_publisher(String, "/instruction", RELIABLE_QOS)
     c.camera = Camera(c)
     pubs = [c.instr, c.camera.rgb, c.camera.depth, c.camera.info]
@@ -154,6 +156,25 @@ def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
     assert min(ious) > 0.3 and np.mean(ious) >= 0.6, ious
     assert sum(on_target) >= 2, on_target
     c.spin_until(lambda: len(c.overlays) >= 3, 10, "one overlay per answer")
+    # every answer's stage timings, by request id; the answer-path stages add up to its
+    # total (receipt -> /crog/grasps out) but for a few untimed statements between them
+    answered = {g.request_id for g in c.grasps}
+    c.spin_until(lambda: answered <= {t.message for t in c.timing}, 10, "timings")
+    for t in c.timing:
+        if t.message not in answered:
+            continue
+        v = {kv.key: kv.value for kv in t.values}
+        stages = {k: float(x) for k, x in v.items() if k.endswith("_ms")
+                  and not k.startswith("after_") and k != "total_ms"}
+        assert set(stages) == {f"{s}_ms" for s in ("queue", "sync", "conversion", "preprocess",
+                                                     "forward", "selector", "decode",
+                                                     "message_build", "publish")}, stages
+        total = float(v["total_ms"])
+        assert min(stages.values()) >= 0 and stages["forward_ms"] > 0
+        assert 0.5 * total <= sum(stages.values()) <= total + 0.01, (stages, total)
+        assert float(v["answered_monotonic"]) - float(v["received_monotonic"]) == \
+            pytest.approx(total / 1e3, abs=1e-5)
+        assert {"after_mask_ms", "after_status_ms"} <= set(v) and v["backend"] == "torch"
 
 
 def test_over_long_or_objectless_instruction_is_refused_with_a_reason(perception):
@@ -175,6 +196,26 @@ def test_a_file_that_is_not_a_checkpoint_stops_the_node_with_one_line(tmp_path, 
     assert rc == 1
     assert "cannot start" in err and str(bad) in err
     assert "Traceback" not in err
+
+
+def test_an_unknown_backend_is_a_startup_error_naming_the_choices():
+    """In this process (no model is loaded: the name is checked first); run_node turns a
+    StartupError into the one-line exit of the checkpoint test above."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from crog_ros.nodes.common import StartupError
+    from crog_ros.nodes.perception import PerceptionNode
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        with pytest.raises(StartupError, match="parameter backend: unknown backend 'tensorrt': "
+                                               "choose one of torch, onnxruntime, openvino"):
+            PerceptionNode(context=context,
+                           parameter_overrides=[Parameter("backend", value="tensorrt")])
+    finally:
+        context.try_shutdown()
 
 
 def test_ground_service_answers_like_the_topic_and_publishes_nothing(perception):

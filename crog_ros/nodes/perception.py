@@ -95,8 +95,8 @@ class _Request:
 
 
 class PerceptionNode(Node):
-    def __init__(self):
-        super().__init__("perception")
+    def __init__(self, **node_kwargs):
+        super().__init__("perception", **node_kwargs)
         p = self.params = declare_parameters(self, PARAMETERS)
         self.perception = Perception(self._load_predictor(p), top_k=p["top_k"],
                                      min_grounding_score=p["min_grounding_score"])
