@@ -1,12 +1,16 @@
-"""Model benchmarks: batch-1 inference latency (median/p90) per preset, peak RSS, training
-throughput (samples/s) of the CPU preset. Prints one JSON object, writes bench/results/model.json.
+"""Model benchmarks: batch-1 inference latency (median/p90) per preset and, for the checkpoint,
+per inference backend side by side; peak RSS, training throughput (samples/s) of the CPU
+preset. Prints one JSON object, writes bench/results/model.json.
 
     .venv/bin/python bench/bench_model.py [--threads 2] [--presets crog-cpu crog-r50]
         [--iters 20] [--train-steps 6] [--checkpoint models/crog_cpu_default.pt]
+        [--backends torch onnxruntime openvino]
 
 Latency = the full ``Predictor.predict`` path on a 640x480 image (letterbox, tokenize, forward,
 warp back, grasp decoding) and the network forward alone. crog-r50 runs with random weights
-(the architecture cost is what is measured) and fewer iterations.
+(the architecture cost is what is measured) and fewer iterations. ``backends`` (crog-cpu with
+the checkpoint): the same predict and forward with each backend (model/backends.py), in this
+process one after the other, and each one's predict median over torch's.
 """
 from __future__ import annotations
 
@@ -25,8 +29,10 @@ sys.path.insert(0, str(ROOT))
 
 from common import emit, machine  # noqa: E402 (bench/ is sys.path[0])
 
+from crog_ros.model.backends import available_backends  # noqa: E402
 from crog_ros.model.crog import CROG, count_parameters  # noqa: E402
 from crog_ros.model.fake import fake_samples  # noqa: E402
+from crog_ros.model.loss import crog_loss  # noqa: E402
 from crog_ros.model.predictor import Predictor  # noqa: E402
 from crog_ros.model.presets import get_preset  # noqa: E402
 from crog_ros.model.selector import select_object  # noqa: E402
@@ -49,9 +55,10 @@ def stats(ts: list[float]) -> dict:
             "min_ms": round(float(a.min()), 2), "n": len(ts)}
 
 
-def bench_latency(name: str, iters: int, checkpoint: str | None) -> dict:
+def bench_latency(name: str, iters: int, checkpoint: str | None,
+                  backend: str = "torch") -> dict:
     if checkpoint and name == "crog-cpu" and Path(checkpoint).is_file():
-        pred = Predictor.load(checkpoint)
+        pred = Predictor.load(checkpoint, backend=backend, num_threads=torch.get_num_threads())
         src = "checkpoint"
     else:
         torch.manual_seed(0)
@@ -69,15 +76,28 @@ def bench_latency(name: str, iters: int, checkpoint: str | None) -> dict:
         t = time.perf_counter()
         pred.predict(rgb, text)
         full.append(time.perf_counter() - t)
-        with torch.inference_mode():
-            t = time.perf_counter()
-            pred.model(img, toks)
-            fwd.append(time.perf_counter() - t)
-    out = {"weights": src, "input_size": pred.cfg.model.input_size,
+        t = time.perf_counter()
+        pred.network(img, toks)
+        fwd.append(time.perf_counter() - t)
+    out = {"weights": src, "backend": pred.network.name, "input_size": pred.cfg.model.input_size,
            "params_m": round(count_parameters(pred.model) / 1e6, 2),
            "predict": stats(full), "forward": stats(fwd)}
     if pred.selector is not None:
         out["object_selector"] = bench_selector(pred, rgb, text, iters)
+    return out
+
+
+def bench_backends(names: list[str], iters: int, checkpoint: str) -> dict:
+    """crog-cpu predict / forward per backend, torch first, with each predict median over
+    torch's (the issue-18 bar: the fastest <= 0.6)."""
+    names = ["torch", *[n for n in names if n != "torch"]]
+    out = {}
+    for name in names:
+        r = bench_latency("crog-cpu", iters, checkpoint, backend=name)
+        out[name] = {"predict": r["predict"], "forward": r["forward"]}
+    torch_median = out["torch"]["predict"]["median_ms"]
+    for row in out.values():
+        row["predict_over_torch"] = round(row["predict"]["median_ms"] / torch_median, 3)
     return out
 
 
@@ -114,7 +134,7 @@ def bench_train(name: str, batch: int, steps: int) -> dict:
         t = time.perf_counter()
         img = normalize_batch(color_jitter(b["image"], gen))
         out = model(img, b["tokens"], b["image_index"])
-        loss, _ = model.loss(out, dequantize_targets(b["targets"]))
+        loss, _ = crog_loss(out, dequantize_targets(b["targets"]), cfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -136,6 +156,8 @@ def main(argv=None) -> int:
     ap.add_argument("--train-steps", type=int, default=6)
     ap.add_argument("--train-batch", type=int, default=None)
     ap.add_argument("--checkpoint", default=str(ROOT / "models" / "crog_cpu_default.pt"))
+    ap.add_argument("--backends", nargs="*", default=None,
+                    help="backends compared on the checkpoint (default: every installed one)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     res = {"machine": machine(threads=args.threads, torch=torch.__version__),
@@ -144,6 +166,9 @@ def main(argv=None) -> int:
         iters = args.r50_iters if name == "crog-r50" else args.iters
         res["latency"][name] = bench_latency(name, iters, args.checkpoint)
         res["latency"][name]["peak_rss_mb_after"] = round(peak_rss_mb(), 1)
+    if "crog-cpu" in args.presets and Path(args.checkpoint).is_file():
+        res["backends"] = bench_backends(args.backends or available_backends(), args.iters,
+                                         args.checkpoint)
     cpu = get_preset("crog-cpu")
     res["train"]["crog-cpu"] = bench_train("crog-cpu", args.train_batch or cpu.batch_size,
                                            args.train_steps)

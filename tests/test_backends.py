@@ -154,3 +154,24 @@ def test_every_backend_matches_torch_on_fifty_generated_samples(shipped):
         assert res["min_mask_iou"] >= 0.99 and res["max_centre_px"] <= 2.0, (name, res)
     # the samples are not trivial: torch finds an object and a grasp in most
     assert report["reference_with_mask"] >= 35 and report["reference_with_grasp"] >= 35
+
+
+@needs_export
+def test_evaluate_gives_torch_figures_with_every_backend(tiny, capsys):
+    import json
+
+    from crog_ros.model.fake import write_fake_ocid
+
+    tmp, ckpt, onnx_file = tiny
+    root = write_fake_ocid(tmp / "data", {"test": 4})
+    res = {}
+    for name in ["torch", *EXPORTED]:
+        out = tmp / f"eval_{name}.json"
+        assert main(["evaluate", "--data", str(root), "--checkpoint", str(ckpt), "--out",
+                     str(out), "--threads", "1", "--backend", name, "--exported",
+                     str(onnx_file), "--cache-dir", str(tmp / "cache")]) == 0
+        res[name] = json.loads(out.read_text())
+        assert res[name]["backend"] == name and res[name]["samples"] == 4
+    for name in EXPORTED:
+        for key in ("miou", "j_at_1", "j_at_any"):
+            assert res[name][key] == pytest.approx(res["torch"][key], abs=1e-6), (name, key)
