@@ -150,3 +150,8 @@ def test_perception_refuses_what_it_cannot_answer_and_says_why():
         assert pred.calls == calls  # refused before the network runs
     with pytest.raises(PerceptionError, match="too long for the model"):
         Perception(_Predictor(cut=True)).run(rgb, None, "the mug")
+    # depth as an image or as its (H, W) shape (the node does not convert it): registered?
+    assert Perception(pred).run(rgb, (48, 64), "the mug").mask.any()
+    for depth in (np.zeros((24, 32), np.float32), (24, 32)):
+        with pytest.raises(PerceptionError, match="depth 32x24 does not match colour 64x48"):
+            Perception(pred).run(rgb, depth, "the mug")
