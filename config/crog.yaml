@@ -1,7 +1,8 @@
 # Every parameter of the three crog_ros nodes with its default, usable as
 #   ros2 run crog_ros <node> --ros-args --params-file config/crog.yaml
 # (or a launch file's parameters). Meanings: README.md and `ros2 param describe`.
-# The grasp_executor cell geometry (camera_extrinsics, *_base_pose, *_container) is
+# The grasp_executor cell geometry (camera_extrinsics, place_camera_extrinsics, *_base_pose,
+# *_container) is
 # sim/world.yaml's; change both together. tests/test_parameters.py keeps this file,
 # the nodes' declarations and the README tables in step.
 
@@ -68,6 +69,9 @@ grasp_executor:
     min_candidates: 3
     quality_weight: 0.5
     grasp_depth_share: 0.75
+    place_check: true
+    place_camera_extrinsics: [0.0, 0.34, 1.25, 1.0, 0.0, 0.0, 0.0]
+    place_timeout: 2.0
     left_base_pose: [-0.62, 0.0, 0.0, 0.0]
     left_container: [-0.5, 0.34, 0.0]
     right_base_pose: [0.62, 0.0, 0.0, 3.14159265359]

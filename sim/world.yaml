@@ -33,6 +33,19 @@ container:
   inner_size: [0.20, 0.16, 0.08]   # open box, walls outside this footprint
   wall: 0.01
   color: [0.25, 0.35, 0.55, 1.0]
+place_camera:                      # fixed depth camera looking down into both containers: the
+  width: 256                       # scene camera does not see them, so the executor checks a
+  height: 96                       # release on this view (object seen in the container)
+  fx: 200.0                        # ~6 mm per pixel on the container floor
+  fy: 200.0
+  cx: 127.5
+  cy: 47.5
+  near: 0.1
+  far: 3.0
+  eye: [0.0, 0.34, 1.25]           # above the containers, higher than any arm at home
+  target: [0.0, 0.34, 0.0]
+  up: [0.0, 1.0, 0.0]
+  frame_id: place_camera_depth_optical_frame
 
 # ---------------------------------------------------------------- the less tidy world
 # What changes from scene to scene and how the RGB-D sensor errs. The dataset generator draws

@@ -198,7 +198,8 @@ def test_a_goal_succeeds_while_a_second_one_waits_and_is_canceled_unmoved(system
 
     status, result = first.result()
     assert status == GoalStatus.STATUS_SUCCEEDED, f"{result.reason}\n{c.logs()}"
-    assert result.success and result.reason == "object held to the container and released there"
+    assert result.success and result.reason.startswith(
+        "object held to the container, released and seen there (")
     assert result.grasp_pose.header.frame_id == "world" and result.grasp_pose.pose.position.z > 0
     assert result.grounding.instruction == "pick the food box" and result.grounding.grasps
     phases = first.phases()

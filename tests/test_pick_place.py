@@ -110,8 +110,10 @@ def test_pure_sim_pick_and_place_end_to_end(kins, category, seed):
         q_now = {a: robot.arms[a].joint_state()[1][:6] for a in ur5e.ARMS}
         cfg = PickPlaceConfig()
         plan = choose_arm(kins, q_now, grasp, cfg)
-        record = execute(plan, SimArmIO(robot), cfg, kins[plan.arm], cfg.base_poses[plan.arm])
+        record = execute(plan, SimArmIO(robot, np.random.default_rng(seed)), cfg,
+                         kins[plan.arm], cfg.base_poses[plan.arm])
         assert record.setpoints == sum(len(s.times) for s in plan.segments)
+        assert record.placed.endswith("mm high"), record.placed  # seen in the container
         robot.step(72)  # let the object drop and settle
         pos = np.array(p.getBasePositionAndOrientation(obj.body_id,
                                                        physicsClientId=world.client)[0])
@@ -290,4 +292,25 @@ def test_a_cancel_stops_holds_what_was_lifted_and_retreats_home(kins, box_scene,
     np.testing.assert_allclose(robot.arms[arm].joint_state()[1][:6], ur5e.HOME, atol=1e-3)
     # lifted: the gripper stayed closed on the object instead of dropping it over the table
     assert (robot.arms[arm].finger_opening() < cfg.gripper.stroke - 0.01) == held
+    assert not _in_container(world, obj, arm, cfg)
+
+
+def test_an_object_that_leaves_the_container_after_the_release_is_not_a_success(kins, box_scene):
+    """The fingers held it to the release; then it is taken out again (as if it bounced out):
+    the container view after the retreat does not see it, so the pick is `place:`, not
+    SUCCEEDED."""
+    from crog_ros.robot.task import plan_task
+
+    world, robot, obj, depth, mask, rows, *_ = box_scene
+    cfg = PickPlaceConfig()
+    cam, T_wc, q_now = _task_args(world, robot)
+    task = plan_task(rows, depth, mask, cam, T_wc, kins, q_now, cfg)
+    steps = task.plan.steps
+    retreat = max(i for i, s in enumerate(steps) if s.name == "retreat")
+    before = sum(len(s.segment.times) for s in steps[:retreat] if s.segment is not None)
+    io = _TakenMidway(robot, obj.body_id, after_setpoints=before + 20)
+    arm = task.plan.arm
+    with pytest.raises(TaskError, match=rf"^place: object not seen in the {arm} container after "
+                       r"the release \(0 cm\^2"):
+        execute(task.plan, io, cfg, kins[arm], cfg.base_poses[arm])
     assert not _in_container(world, obj, arm, cfg)

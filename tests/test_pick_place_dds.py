@@ -50,6 +50,7 @@ def test_ground_truth_grasp_puts_the_box_in_a_container(system):
     phases = [s.phase for s in statuses]
     assert phases[:2] == [TaskStatus.PLANNING, TaskStatus.EXECUTING], (phases, final.reason)
     assert final.phase == TaskStatus.SUCCEEDED, f"{final.reason}\n{system.logs()}"
+    assert "seen there (" in final.reason, final.reason  # the place camera saw it land
     cell = load_world_config()
     moved = {o.uid: o for o in objects}
     assert in_container(moved[target], final.arm, cell), moved[target].pose.position

@@ -4,6 +4,8 @@ Interfaces mirror the Universal Robots ROS 2 driver / ros2_control as far as the
 message packages allow (see README). One simulation thread owns PyBullet: it applies queued
 commands, steps physics at 240 Hz, and publishes /clock, /joint_states and the camera. ROS
 callbacks only validate and queue work for it, so no PyBullet call ever races another.
+A second, fixed depth camera looks into the containers (/place_camera/depth/*, world.yaml
+`place_camera`): the executor checks there that a released object landed in its container.
 /joint_states and the camera go out reliable keep-last like the real drivers (DRIVER_QOS);
 /robot_description (latched) carries the URDF of both arms and grippers as loaded here.
 """
@@ -44,7 +46,7 @@ from crog_ros.robot import ur5e
 from crog_ros.sim.catalog import Catalog
 from crog_ros.sim.robot import SimArmConfig, SimRobot
 from crog_ros.sim.scene import SceneBuilder, SceneRequest
-from crog_ros.sim.world import LOOK_STREAM, TIME_STEP, World, mounted_camera_pose
+from crog_ros.sim.world import LOOK_STREAM, PLACE_STREAM, TIME_STEP, World, mounted_camera_pose
 from crog_ros.transforms import matrix_to_pose7
 
 PARAMETERS = {
@@ -143,6 +145,12 @@ class ArmNode(Node):
         self.rgb_pub = self.create_publisher(Image, "/camera/color/image_raw", DRIVER_QOS)
         self.depth_pub = self.create_publisher(Image, "/camera/depth/image_raw", DRIVER_QOS)
         self.info_pub = self.create_publisher(CameraInfo, "/camera/color/camera_info", DRIVER_QOS)
+        # the fixed depth camera over the containers (world.yaml place_camera), same rate
+        self.place_pubs = None
+        if self.world.place_camera is not None:
+            self.place_pubs = (
+                self.create_publisher(Image, "/place_camera/depth/image_raw", DRIVER_QOS),
+                self.create_publisher(CameraInfo, "/place_camera/depth/camera_info", DRIVER_QOS))
         self.description_pub = self.create_publisher(String, "/robot_description", LATCHED_QOS)
         self.description_pub.publish(String(data=robot_description(
             self.world.config, {arm: ur5e.urdf_path(arm) for arm in self.robot.arms})))
@@ -294,6 +302,7 @@ class ArmNode(Node):
         stream its frames draw sensor noise from, so a scene's k-th frame is reproducible."""
         rng = np.random.default_rng(np.random.SeedSequence([seed, LOOK_STREAM]))
         self.world.vary(rng, keep_camera=True)
+        self._place_noise = np.random.default_rng(np.random.SeedSequence([seed, PLACE_STREAM]))
         return rng
 
     def _publish_camera_pose(self):
@@ -314,6 +323,12 @@ class ArmNode(Node):
         self.rgb_pub.publish(image_msg(rgb, "rgb8", header))
         self.depth_pub.publish(image_msg(depth.astype(np.float32), "32FC1", header))
         self.info_pub.publish(camera_info_msg(self.world.camera, header))
+        if self.place_pubs is not None:
+            place = self.world.render_place(self._place_noise)
+            header = Header(stamp=header.stamp,
+                            frame_id=self.world.config["place_camera"].get("frame_id", ""))
+            self.place_pubs[0].publish(image_msg(place, "32FC1", header))
+            self.place_pubs[1].publish(camera_info_msg(self.world.place_camera, header))
 
     def _publish_state(self):
         names, q, v = self.robot.joint_state()

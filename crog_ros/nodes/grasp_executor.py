@@ -60,9 +60,10 @@ from crog_ros.robot.grasp_check import GraspCheckConfig
 from crog_ros.robot.grasp_pose import GripperGeometry
 from crog_ros.robot.kinematics import ArmKinematics
 from crog_ros.robot.pick_place import PickPlaceConfig
+from crog_ros.robot.place_check import ContainerView, PlaceCheckConfig
 from crog_ros.robot.task import ARM_CHOICES, TaskError, pick_with_retries, plan_task
 from crog_ros.robot.trajectory import JointLimits, StreamTiming
-from crog_ros.sim.world import load_world_config
+from crog_ros.sim.world import load_world_config, place_camera_pose
 from crog_ros.sync import FrameBuffer, NoFrameError
 from crog_ros.transforms import matrix_to_pose7, pose7_to_matrix
 
@@ -136,6 +137,15 @@ def _defaults() -> dict[str, Param]:
         "grasp_depth_share": Param(GraspCheckConfig.depth_share, "fingertips this share of the "
                                    "target's height below its top (at most finger_depth)",
                                    0.0, 1.0),
+        "place_check": Param(True, "after the release and the retreat, look into the container "
+                             "(/place_camera/depth/image_raw): SUCCEEDED only when the object "
+                             "is seen there, else FAILED place:"),
+        "place_camera_extrinsics": Param(
+            matrix_to_pose7(place_camera_pose(cell)) if cell.get("place_camera")
+            else [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            "world <- place camera optical frame [x y z qx qy qz qw]"),
+        "place_timeout": Param(PlaceCheckConfig.timeout, "s (node clock) to wait for a place "
+                               "camera frame after the retreat", 0.1, 60.0),
     }
     for arm, a in cell["arms"].items():
         out[f"{arm}_base_pose"] = Param([*a["base_xyz"], float(a["base_yaw"])],
@@ -188,8 +198,13 @@ class GraspExecutorNode(Node):
         self.inputs = DroppedInputs(self.get_logger())
         self._joints: dict[str, tuple[float, float]] = {}  # name -> (position, sim time)
         self._stopped = {a: False for a in self.arms}
-        self.execution = ExecutionConfig(goal_tolerance=float(p["goal_tolerance"]),
-                                         settle_timeout=float(p["settle_timeout"]))
+        self.execution = ExecutionConfig(
+            goal_tolerance=float(p["goal_tolerance"]), settle_timeout=float(p["settle_timeout"]),
+            place=PlaceCheckConfig(enabled=bool(p["place_check"]),
+                                   timeout=float(p["place_timeout"])))
+        self.T_world_place = pose7_to_matrix(p["place_camera_extrinsics"])
+        self.place_camera = None
+        self._place = FrameBuffer("place camera frame", 8)
         self._io = _DdsArmIO(self)
         self._cancel = threading.Event()  # the running request's goal was canceled
         self._running: ReferringGrasp | None = None
@@ -209,6 +224,10 @@ class GraspExecutorNode(Node):
                                  SENSOR_QOS, callback_group=io)
         self.create_subscription(Image, "/crog/mask", self._on_mask, RELIABLE_QOS,
                                  callback_group=io)
+        self.create_subscription(Image, "/place_camera/depth/image_raw", self._on_place,
+                                 SENSOR_QOS, callback_group=io)
+        self.create_subscription(CameraInfo, "/place_camera/depth/camera_info",
+                                 self._on_place_info, SENSOR_QOS, callback_group=io)
         # joint states come at >= 125 Hz: their own group, so they never delay camera frames
         self.create_subscription(JointState, "/joint_states", self._on_joints, SENSOR_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())
@@ -243,6 +262,19 @@ class GraspExecutorNode(Node):
             self.inputs.ok("depth frame")
         except ImageError as err:
             self.inputs.dropped("depth frame", err)
+
+    def _on_place(self, msg):
+        try:
+            self._place.add(stamp_to_sec(msg.header.stamp), depth_from_msg(msg))
+            self.inputs.ok("place camera frame")
+        except ImageError as err:
+            self.inputs.dropped("place camera frame", err)
+
+    def _on_place_info(self, msg):
+        try:
+            self.place_camera = camera_from_info(msg)
+        except ValueError as err:
+            self.inputs.dropped("place camera_info", err)
 
     def _on_mask(self, msg):
         try:
@@ -389,8 +421,10 @@ class GraspExecutorNode(Node):
             may_retry=lambda t: not (self._stopped[t.plan.arm] or self._halt.is_set()
                                      or self._cancel.is_set()),
             on_retry=retrying)
-        self._status(req, TaskStatus.SUCCEEDED, "object held to the container and released "
-                     "there", task.plan.arm)
+        placed = self._records[task.plan.arm].placed
+        self._status(req, TaskStatus.SUCCEEDED, "object held to the container, released and "
+                     + (f"seen there ({placed})" if placed else
+                        "not looked for (place_check is false)"), task.plan.arm)
 
     def _joints_now(self, max_age: float) -> dict:
         return {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
@@ -493,6 +527,24 @@ class _DdsArmIO:
 
     def canceled(self) -> bool:
         return self.node._cancel.is_set()
+
+    def container_view(self, arm: str, since: float | None, timeout: float):
+        """The first place camera frame stamped after `since` (None: the newest), waiting on
+        the node clock (and at most `timeout` + 5 s of wall time, should the clock stop)."""
+        node = self.node
+        t0, wall_end = self.now(), time.monotonic() + timeout + 5.0
+        while True:
+            frames = sorted(node._place.frames(), key=lambda f: f.stamp)
+            if since is not None:
+                frames = [f for f in frames if f.stamp > since]
+            cam = node.place_camera
+            if frames and cam is not None:
+                f = frames[-1] if since is None else frames[0]
+                return ContainerView(f.data, cam, node.T_world_place, f.stamp)
+            if (self.now() - t0 > timeout or time.monotonic() > wall_end or self.halted()
+                    or since is None):
+                return None
+            time.sleep(0.01)
 
 
 def main(args=None):

@@ -4,18 +4,22 @@
 settled on the segment's goal before the gripper acts, watches the finger gap from the close
 through the transport (an object lost on the way is `dropped:` with the place), and turns a
 descent that cannot reach its goal into a blocked grasp. After a failure mid-pick it opens and
-retreats home before reporting it. The executor node runs it over DDS (nodes/grasp_executor.py),
-the pure-sim tests and benches over `sim.robot.SimArmIO` in one process.
+retreats home before reporting it. After the retreat it looks into the container
+(`ArmIO.container_view`, robot/place_check.py): an object not seen there is `place:`, so a
+returned plan means the object is in the container. The executor node runs it over DDS
+(nodes/grasp_executor.py), the pure-sim tests and benches over `sim.robot.SimArmIO` in one
+process.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
 from crog_ros.robot.errors import TaskError
 from crog_ros.robot.pick_place import PickPlaceConfig, PickPlacePlan, PlanningError, plan_retreat
+from crog_ros.robot.place_check import ContainerView, PlaceCheckConfig, seen_in_container
 
 
 class ArmIO(Protocol):
@@ -53,6 +57,12 @@ class ArmIO(Protocol):
         """True when the running request was canceled: the arm stops where it is, opens only
         when nothing is lifted, and retreats home."""
 
+    def container_view(self, arm: str, since: float | None, timeout: float
+                       ) -> ContainerView | None:
+        """A depth view into the arm's container stamped after clock time `since` (None: the
+        newest one there is), waiting up to `timeout` s on the clock; None when there is none
+        (no container camera, or no fresh frame in time)."""
+
 
 @dataclass
 class ExecutionConfig:
@@ -60,6 +70,7 @@ class ExecutionConfig:
     settle_timeout: float = 3.0  # s (interface clock) to reach a segment's goal
     poll_period: float = 0.002  # s between state reads while waiting
     holding_check_period: float = 0.05  # s between finger-gap checks while carrying
+    place: PlaceCheckConfig = field(default_factory=PlaceCheckConfig)  # seen in the container
 
 
 @dataclass
@@ -72,6 +83,7 @@ class ExecutionRecord:
     recovering: bool = False  # retreating home after a failure or a cancel
     lifted: bool = False  # an object may hang in the closed gripper (lifted, not released)
     recovery: str = ""  # why the retreat after a failure did not complete ("" = it did)
+    placed: str = ""  # what the container view showed after the release
 
 
 def _where(kin, T_world_base, q, tcp_offset: float) -> str:
@@ -176,17 +188,42 @@ def execute(plan: PickPlacePlan, io: ArmIO, config: PickPlaceConfig, kin=None,
             T_world_base=None, exe: ExecutionConfig | None = None,
             record: ExecutionRecord | None = None) -> ExecutionRecord:
     """Run `plan` on `io`; raise TaskError (grasp, slip, dropped, arm, canceled) after a
-    failure, once
-    the arm has opened and retreated home (needs `kin` and `T_world_base`: the retreat is
-    planned from the last setpoint sent)."""
+    failure, once the arm has opened and retreated home (needs `kin` and `T_world_base`: the
+    retreat is planned from the last setpoint sent), and `place` when the object is not seen
+    in the container after the plan's retreat."""
     run = _Run(io, plan.arm, config, exe or ExecutionConfig(), kin, T_world_base, record)
+    place = run.exe.place
+    # the container as it was before the pick: what is in it already does not count
+    reference = io.container_view(plan.arm, None, 0.0) if place.enabled else None
     try:
         run.steps(plan.steps, checked=True)
     except TaskError:
         if kin is not None and not io.stopped(plan.arm) and not io.halted():
             run.rec.recovery = recover(run)
         raise
+    if place.enabled:
+        check_placed(run, reference)
     return run.rec
+
+
+def check_placed(run: _Run, reference: ContainerView | None) -> None:
+    """After the release and the retreat: is the object seen in the container?"""
+    arm, cfg, place = run.arm, run.cfg, run.exe.place
+    run.rec.step = "place check"
+    run.dwell(place.settle_time)  # let it come to rest
+    view = run.io.container_view(arm, run.io.now(), place.timeout)
+    if view is None:
+        raise TaskError("place", f"no depth view of the {arm} container within "
+                        f"{place.timeout:.1f} s after the release, so the placement cannot be "
+                        "confirmed (container camera missing? the executor's place_check "
+                        "parameter turns the check off)")
+    c = np.asarray(cfg.containers[arm], float)
+    res = seen_in_container(view, c, cfg.container_inner, c[2] + cfg.container_wall, reference,
+                            place)
+    run.rec.placed = res.reason
+    if not res.seen:
+        raise TaskError("place", f"object not seen in the {arm} container after the release "
+                        f"({res.reason})")
 
 
 def recover(run: _Run) -> str:

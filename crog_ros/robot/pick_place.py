@@ -33,12 +33,23 @@ def _container_height() -> float:
     return float(ur5e.load_cell()["container"]["inner_size"][2])
 
 
+def _container_inner() -> tuple[float, float]:
+    x, y, _ = ur5e.load_cell()["container"]["inner_size"]
+    return float(x), float(y)
+
+
+def _container_wall() -> float:
+    return float(ur5e.load_cell()["container"].get("wall", 0.0))
+
+
 @dataclass
 class PickPlaceConfig:
     approach_height: float = 0.10  # pre-grasp tcp above the grasp [m]
     lift_height: float = 0.20  # lift tcp above the grasp [m]
     place_clearance: float = 0.05  # held object's bottom above the container rim [m]
     container_height: float = field(default_factory=_container_height)
+    container_inner: tuple = field(default_factory=_container_inner)  # inner x, y [m]
+    container_wall: float = field(default_factory=_container_wall)  # floor thickness [m]
     home: np.ndarray = field(default_factory=lambda: ur5e.HOME.copy())
     limits: JointLimits = field(default_factory=JointLimits)
     dt: float = 1.0 / ur5e.CONTROL_RATE_HZ

@@ -369,9 +369,11 @@ class SimArmIO:
     simulation's, and waiting steps the physics (both arms). The pure-sim tests and benches run
     plans through `robot.execute.execute` on it, the same code the executor node runs over DDS."""
 
-    def __init__(self, robot: SimRobot):
+    def __init__(self, robot: SimRobot, place_noise: np.random.Generator | None = None):
+        """``place_noise``: draws the sensor noise of the container views (None: ideal)."""
         self.robot = robot
         self.cancel_requested = False
+        self.place_noise = place_noise
 
     def now(self) -> float:
         return self.robot.time
@@ -407,3 +409,13 @@ class SimArmIO:
     def canceled(self) -> bool:
         """Set ``cancel_requested`` (e.g. from a test's callback) to cancel the running plan."""
         return self.cancel_requested
+
+    def container_view(self, arm: str, since: float | None, timeout: float):
+        """Rendered now from the world's place camera (None without one)."""
+        from crog_ros.robot.place_check import ContainerView
+
+        world = self.robot.world
+        if world.place_camera is None:
+            return None
+        return ContainerView(world.render_place(self.place_noise), world.place_camera,
+                             world.T_world_place, self.now())

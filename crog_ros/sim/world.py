@@ -39,6 +39,7 @@ TIME_STEP = 1.0 / 240.0
 # they never shift the draws of the scene itself (objects, expressions).
 LOOK_STREAM = 1
 CAMERA_MOUNT_STREAM = 7  # SeedSequence([seed, this]) draws a mounted camera pose
+PLACE_STREAM = 3  # last key of the stream that draws the place camera's sensor noise
 
 
 def load_world_config(path: str | Path | None = None) -> dict:
@@ -129,6 +130,12 @@ def mounted_camera_pose(config: dict, seed: int) -> np.ndarray:
     return jitter_camera_pose(config, rng)
 
 
+def place_camera_pose(config: dict) -> np.ndarray:
+    """T_world_cam of world.yaml's place_camera (eye, target, up)."""
+    cam = config["place_camera"]
+    return look_at(cam["eye"], cam["target"], cam["up"])
+
+
 def _axis_rotation(axis: int, angle: float) -> np.ndarray:
     c, s = math.cos(angle), math.sin(angle)
     i, j = [(1, 2), (2, 0), (0, 1)][axis]
@@ -199,6 +206,16 @@ class World:
                                for arm, a in self.config["arms"].items()}
         self.look = nominal_look(self.config)
         self.set_look(self.look)
+        # the place camera (world.yaml `place_camera`, optional): fixed over the containers
+        self.place_camera = self.T_world_place = None
+        if self.config.get("place_camera"):
+            pc = self.config["place_camera"]
+            self.place_camera = PinholeCamera.from_yaml_dict(pc)
+            self.T_world_place = place_camera_pose(self.config)
+            self._place_proj = pybullet_projection_matrix(self.place_camera, float(pc["near"]),
+                                                          float(pc["far"]), shift)
+            self._place_view = pybullet_view_matrix(self.T_world_place)
+            self._place_range = float(pc["near"]), float(pc["far"])
 
     # ------------------------------------------------------------------ building
     def add_static_boxes(self, boxes, rgba) -> int:
@@ -285,6 +302,26 @@ class World:
         depth[depth >= 0.999 * self.far] = 0.0  # background: nothing within range
         seg = np.reshape(np.asarray(seg, dtype=np.int32), (h, w))
         return rgb, depth, seg
+
+    def render_place(self, rng: np.random.Generator | None = None) -> np.ndarray:
+        """Depth (H,W) float32 metres of the place camera (0 = invalid), under the current
+        light; with `rng` (and not clean) the sensor model's depth noise and dropout."""
+        if self.place_camera is None:
+            raise ValueError("world config has no place_camera")
+        cam, lk = self.place_camera, self.look
+        near, far = self._place_range
+        _, _, rgba, buf, _ = p.getCameraImage(
+            cam.width, cam.height, self._place_view, self._place_proj, renderer=self.renderer,
+            lightDirection=list(lk.light_direction), shadow=0, lightAmbientCoeff=lk.ambient,
+            lightDiffuseCoeff=lk.diffuse, lightSpecularCoeff=lk.specular,
+            flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=self.client)
+        buf = np.reshape(np.asarray(buf, dtype=np.float64), (cam.height, cam.width))
+        depth = opengl_depth_to_metres(buf, near, far).astype(np.float32)
+        depth[depth >= 0.999 * far] = 0.0
+        if rng is None or self.clean:
+            return depth
+        rgb = np.reshape(np.asarray(rgba, dtype=np.uint8), (cam.height, cam.width, 4))[..., :3]
+        return self.sensor.apply(rgb.copy(), depth, cam.fx, rng)[1]
 
     def world_to_camera(self, points) -> np.ndarray:
         """(..., 3) world points -> optical-frame points."""
