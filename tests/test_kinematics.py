@@ -220,3 +220,50 @@ def test_ik_batch_and_tcp_chain():
     tool0 = ArmKinematics(ur5e.urdf_path("right"), "right_").fk(ur5e.HOME)
     np.testing.assert_allclose(kin.fk(ur5e.HOME)[:3, 3], tool0[:3, 3] + 0.16 * tool0[:3, 2],
                                atol=1e-6)
+
+
+def test_numpy_fk_jacobian_and_frames_equal_pytorch_kinematics(kin):
+    import torch
+
+    q = np.random.default_rng(3).uniform(-3, 3, (20, 6))
+    th = torch.as_tensor(q)
+    np.testing.assert_allclose(kin.fk(q), kin.chain.forward_kinematics(th).get_matrix().numpy(),
+                               atol=1e-12)
+    J, T = kin.chain.jacobian(th, ret_eef_pose=True)
+    J2, T2 = kin._np.jacobian(q)
+    np.testing.assert_allclose(J2, J.numpy(), atol=1e-12)
+    np.testing.assert_allclose(T2, T.numpy(), atol=1e-12)
+    names = [kin.prefix + n for n in ("forearm_link", "wrist_2_link", "tool0")]
+    frames = kin.chain.forward_kinematics(th, end_only=False)
+    np.testing.assert_allclose(kin.frame_positions(q, names),
+                               np.stack([frames[n].get_matrix()[:, :3, 3].numpy()
+                                         for n in names], axis=1), atol=1e-12)
+
+
+# waypoints planned for these grasps before planning's FK moved from torch to numpy
+PLANNED = [
+    ((-0.2, 0.1, 0.3), "left", {
+        "pregrasp": [-0.080136, -1.622515, 2.17951, -2.127791, -1.570796, 1.190661],
+        "grasp": [-0.080136, -1.423674, 2.307786, -2.454908, -1.570796, 1.190661],
+        "lift": [-0.080136, -1.730595, 1.994973, -1.835174, -1.570796, 1.190661],
+        "place": [0.852809, -1.927499, 2.135908, -1.779206, -1.570796, 2.123606]}),
+    ((0.15, -0.12, -1.2), "right", {
+        "pregrasp": [-0.028405, -1.492305, 2.047078, -2.125569, -1.570796, -0.399201],
+        "grasp": [-0.028405, -1.315628, 2.163646, -2.418815, -1.570796, -0.399201],
+        "lift": [-0.028405, -1.595268, 1.87364, -1.849168, -1.570796, -0.399201],
+        "place": [-1.610198, -1.927499, 2.135908, -1.779206, -1.570796, -1.980994]}),
+]
+
+
+@pytest.mark.parametrize("grasp,arm,waypoints", PLANNED)
+def test_plans_stay_what_they_were(grasp, arm, waypoints):
+    from crog_ros.robot.grasp_pose import GraspPose3D
+    from crog_ros.robot.pick_place import PickPlaceConfig, choose_arm
+
+    kins = {a: ArmKinematics(ur5e.urdf_path(a), ur5e.arm_prefix(a)) for a in ur5e.ARMS}
+    x, y, yaw = grasp
+    plan = choose_arm(kins, {a: ur5e.HOME for a in ur5e.ARMS},
+                      GraspPose3D(np.array([x, y, 0.02]), yaw, 0.05, 0.8, 0.05), PickPlaceConfig())
+    assert plan.arm == arm
+    for name, q in waypoints.items():
+        np.testing.assert_allclose(plan.waypoints[name], q, atol=2e-6)

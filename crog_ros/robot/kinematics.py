@@ -3,7 +3,9 @@
 IK settings follow the measurements in shared/reference/ros_ur_reference.md §3: lr=1.0 (the
 README's 0.2 is slow for the UR), early stopping once any start converges, the current joints
 tried alone first so the answer stays on the seed's branch (random restarts only when that
-fails), and convergence re-checked by FK.
+fails), and convergence re-checked by FK. The FK, frame positions and Jacobians this module
+asks for itself are numpy on pytorch-kinematics' own chain data (`_NumpyChain`): for the small
+batches of planning, torch's per-call overhead made them most of the planning time.
 """
 import math
 from dataclasses import dataclass
@@ -57,6 +59,58 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
     return w * np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 1.0)
 
 
+class _NumpyChain:
+    """pytorch-kinematics' FK (`chain._fk_impl`) and geometric Jacobian in numpy: the same
+    static offsets, joint axes and tree order, so the numbers agree to rounding."""
+
+    def __init__(self, chain):
+        self.static = chain._static_offsets.detach().cpu().numpy().astype(np.float64)
+        self.jidx = chain._joint_indices_clamped.cpu().numpy()
+        self.revolute = (chain.joint_type_indices == 1).cpu().numpy()
+        if (chain.joint_type_indices == 2).any():
+            raise ValueError("prismatic joints in an arm chain")
+        self.parent = chain._direct_parent_idx.cpu().numpy()
+        self.order = np.concatenate([lv.cpu().numpy() for lv in chain._bfs_levels])
+        axes = chain.axes.detach().cpu().numpy().astype(np.float64)
+        axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+        K = np.zeros((len(axes), 3, 3))
+        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
+        K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = axes[:, 2], -axes[:, 1], axes[:, 0]
+        self.K, self.K2 = K, K @ K
+        self.index = dict(chain.frame_to_idx)
+        self.dof_frames = chain._serial_dof_frame_indices.cpu().numpy()
+        self.dof_axes = chain._serial_dof_axes.detach().cpu().numpy().astype(np.float64)
+        self.eef = int(chain._serial_eef_frame_idx)
+
+    def all_frames(self, q: np.ndarray) -> np.ndarray:
+        """(F, B, 4, 4) base <- frame for joints (B, n)."""
+        q = np.asarray(q, np.float64)
+        B = q.shape[0]
+        c, s = np.cos(q)[..., None, None], np.sin(q)[..., None, None]
+        R = np.eye(3) + s * self.K + (1.0 - c) * self.K2  # Rodrigues, (B, n, 3, 3)
+        out = np.empty((len(self.static), B, 4, 4))
+        for f in self.order:
+            p, S = self.parent[f], self.static[f]
+            if self.revolute[f]:
+                local = np.empty((B, 4, 4))
+                local[:, :3, :3] = S[:3, :3] @ R[:, self.jidx[f]]
+                local[:, :3, 3], local[:, 3] = S[:3, 3], S[3]
+                out[f] = local if p < 0 else out[p] @ local
+            else:
+                out[f] = S if p < 0 else out[p] @ S
+        return out
+
+    def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(B, 6, n) geometric Jacobian in the base frame and the (B, 4, 4) tip pose."""
+        T = self.all_frames(q)
+        tip = T[self.eef]
+        Td = T[self.dof_frames]  # (n, B, 4, 4)
+        z = np.einsum("nbij,nj->nbi", Td[:, :, :3, :3], self.dof_axes)
+        dp = tip[None, :, :3, 3] - Td[:, :, :3, 3]
+        J = np.concatenate([np.cross(z, dp), z], axis=2)  # (n, B, 6)
+        return J.transpose(1, 2, 0), tip
+
+
 class ArmKinematics:
     """Serial chain `<prefix>base_link` -> `<prefix><tip>`; all poses are in `<prefix>base_link`."""
 
@@ -73,6 +127,7 @@ class ArmKinematics:
         low, high = self.chain.get_joint_limits()
         self.low, self.high = np.asarray(low, float), np.asarray(high, float)
         self._solvers: dict[int, pk.PseudoInverseIK] = {}  # by number of starts
+        self._np = _NumpyChain(self.chain)
         # Rigid distances between consecutive frames bound how far the tip gets from the shoulder.
         zero = torch.zeros(1, len(self.joint_names), dtype=self.config.dtype)
         frames = self.chain.forward_kinematics(zero, end_only=False)
@@ -85,8 +140,7 @@ class ArmKinematics:
     def fk(self, q) -> np.ndarray:
         """4x4 base_link -> tip for one configuration (6,), or (N,4,4) for a batch (N,6)."""
         q = np.asarray(q, float)
-        th = torch.as_tensor(q.reshape(-1, q.shape[-1]), dtype=self.config.dtype)
-        T = self.chain.forward_kinematics(th).get_matrix().numpy()
+        T = self._np.all_frames(q.reshape(-1, q.shape[-1]))[self._np.eef]
         return T[0] if q.ndim == 1 else T
 
     # ---- inverse kinematics -------------------------------------------------------------------
@@ -127,9 +181,7 @@ class ArmKinematics:
         tolerance (0.1-1 mm); quadratic convergence makes that ~1e-12 m in two steps."""
         qs = np.where(np.isfinite(qs), qs, 0.0)
         for _ in range(self.config.polish_iterations):
-            J, T = self.chain.jacobian(torch.as_tensor(qs, dtype=self.config.dtype),
-                                       ret_eef_pose=True)
-            J, T = J.numpy(), T.numpy()
+            J, T = self._np.jacobian(qs)
             dx = np.concatenate([target[:3, 3] - T[:, :3, 3],
                                  rotation_vector(target[:3, :3] @ T[:, :3, :3].transpose(0, 2, 1))],
                                 axis=1)
@@ -234,6 +286,5 @@ class ArmKinematics:
 
     def frame_positions(self, q, names: list[str]) -> np.ndarray:
         """Origins of the named links (prefixed) in base_link: (N, len(names), 3)."""
-        th = torch.as_tensor(np.atleast_2d(np.asarray(q, float)), dtype=self.config.dtype)
-        frames = self.chain.forward_kinematics(th, end_only=False)
-        return np.stack([frames[n].get_matrix()[:, :3, 3].numpy() for n in names], axis=1)
+        T = self._np.all_frames(np.atleast_2d(np.asarray(q, float)))
+        return T[[self._np.index[n] for n in names]][..., :3, 3].transpose(1, 0, 2)
