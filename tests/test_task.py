@@ -200,3 +200,43 @@ def test_a_plan_depends_on_the_request_only(setup):
     for name, qa in first.plan.waypoints.items():
         np.testing.assert_array_equal(qa, second.plan.waypoints[name])
     np.testing.assert_array_equal(first.plan.stream(), second.plan.stream())
+
+
+def test_bad_input_fails_before_motion_and_the_arm_never_moves(setup):
+    """The issue's bad input, through the retry policy onto the simulated arm: each fails in
+    planning with its reason, and not one setpoint or gripper command reaches the arm."""
+    from crog_ros.robot.execute import execute
+    from crog_ros.robot.task import pick_with_retries
+    from crog_ros.sim.robot import SimArmIO, SimRobot
+    from crog_ros.sim.world import World
+
+    cam, kins, q, cfg = setup
+    depth, masks = scene_depth(cam, [box_at(-0.15, 0.0)])
+    region = scene_depth(cam, [box_at(-0.15, 0.0, size=(0.26, 0.26), z_top=0.001)])[1][0]
+    blind = np.where(region, 0.0, depth).astype(np.float32)  # no depth anywhere near it
+    border = masks[0].copy()
+    border[100:140, 0] = True
+    wide, wide_masks = scene_depth(cam, [box_at(-0.15, 0.0, size=(0.12, 0.10))])
+    cases = [(blind, masks[0], r"^depth: .*no valid depth"),
+             (depth, border, r"^mask: the target mask touches the image border"),
+             (wide, wide_masks[0], r"^grasp: the target is wider than the stroke in every "
+                                   r"direction tried")]
+    with World() as world:
+        robot = SimRobot.create(world)
+        io = SimArmIO(robot)
+        sent = []
+        io.send_setpoint = lambda arm, qq, due: sent.append(qq)  # would move the arm
+        io.command_gripper = lambda arm, opening: sent.append(opening)
+        before = robot.joint_state()[1].copy()
+        for d, mask, reason in cases:
+            def plan(tried, q_now, d=d, mask=mask):
+                return plan_task(grasp_at(cam, [-0.15, 0.0, 0.05]), d, mask, cam, T_WORLD_CAM,
+                                 kins, q_now, cfg, tried=tried)
+
+            def run(task, attempt):
+                execute(task.plan, io, cfg, kins[task.plan.arm], cfg.base_poses[task.plan.arm])
+
+            with pytest.raises(TaskError, match=reason):
+                pick_with_retries(plan, run, lambda: q, 2)
+        assert sent == []
+        np.testing.assert_array_equal(robot.joint_state()[1], before)
