@@ -18,6 +18,12 @@ from crog_ros.grasp import EVAL_GRASP_HEIGHT_PX, fold_angle
 REFERENCE_WIDTH_PX = 640  # the image width the pixel defaults below are chosen for
 
 
+def _slope(x: np.ndarray, y: np.ndarray) -> float:
+    """Least-squares slope of y over x (what polyfit(x, y, 1)[0] gives)."""
+    xc = x - x.mean()
+    return float(xc @ (y - y.mean()) / (xc @ xc))
+
+
 def _distinct(rows: np.ndarray, min_distance_px: float, min_angle: float) -> np.ndarray:
     keep: list[int] = []
     for i in range(len(rows)):
@@ -96,17 +102,17 @@ def geometric_grasps(mask, depth=None, K=None, max_grasps: int = 12, directions:
             if sel.sum() < 4:
                 continue
             su, sv = pu[sel], np.round(pv[sel])
-            bins = np.unique(sv)
+            bins, inv = np.unique(sv, return_inverse=True)
             if len(bins) < 3:
                 continue
-            lefts = np.array([su[sv == b].min() for b in bins])
-            rights = np.array([su[sv == b].max() for b in bins])
+            lefts, rights = np.full(len(bins), np.inf), np.full(len(bins), -np.inf)
+            np.minimum.at(lefts, inv, su)
+            np.maximum.at(rights, inv, su)
             chord = float(np.median(rights - lefts))
             if chord > max_chord or chord < 2:
                 continue
             # contour slope at each contact: normal within the friction cone of the closing line
-            slope_l = abs(np.polyfit(bins, lefts, 1)[0])
-            slope_r = abs(np.polyfit(bins, rights, 1)[0])
+            slope_l, slope_r = abs(_slope(bins, lefts)), abs(_slope(bins, rights))
             if max(slope_l, slope_r) > tan_cone:
                 continue
             antipodal = 1.0 - 0.5 * (slope_l + slope_r) / tan_cone
