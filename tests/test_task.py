@@ -170,6 +170,24 @@ def test_the_lift_clears_the_tallest_neighbour_before_moving_sideways(setup):
     assert low.plan.poses["lift"][2, 3] == pytest.approx(low.grasp.position[2] + cfg.lift_height)
 
 
+def test_the_gripper_comes_down_from_above_a_tall_neighbour(setup):
+    """A 22 cm bottle beside the target, clear of the fingers but within the gripper's sweep:
+    the pre-grasp goes up above it (the approach never passes low over it) and the descent
+    from there is straight; a retreat after a miss goes back up as high."""
+    cam, kins, q, cfg = setup
+    depth, masks = scene_depth(cam, [box_at(-0.15, 0.0), box_at(-0.15, -0.065, size=(0.04, 0.04),
+                                                                   z_top=0.22)])
+    task = plan_task(grasp_at(cam, [-0.15, 0.0, 0.05]), depth, masks[0], cam, T_WORLD_CAM,
+                     kins, q, cfg, arm_choice="left")
+    pre, grasp = task.plan.poses["pregrasp"][:3, 3], task.plan.poses["grasp"][:3, 3]
+    np.testing.assert_allclose(pre[:2], grasp[:2], atol=1e-9)
+    assert pre[2] >= 0.22 + cfg.scene_clearance
+    assert task.plan.approach_height == pytest.approx(pre[2] - grasp[2])
+    low = plan_task(grasp_at(cam, [-0.15, 0.0, 0.05]), table_depth(cam), None, cam, T_WORLD_CAM,
+                    kins, q, cfg, arm_choice="left")
+    assert low.plan.approach_height == cfg.approach_height
+
+
 def test_an_arm_is_not_planned_into_the_other_one(setup):
     from crog_ros.robot.pick_place import PlanningError, choose_arm
 

@@ -100,6 +100,7 @@ class _Run:
         self.io, self.arm, self.cfg, self.exe = io, arm, config, exe
         self.kin, self.T_world_base = kin, T_world_base
         self.rec = record or ExecutionRecord()
+        self.up: float | None = None  # how far a retreat goes straight up (the plan's approach)
 
     def check_holding(self, what: str) -> None:
         opening = self.io.finger_opening(self.arm)
@@ -192,6 +193,7 @@ def execute(plan: PickPlacePlan, io: ArmIO, config: PickPlaceConfig, kin=None,
     retreat is planned from the last setpoint sent), and `place` when the object is not seen
     in the container after the plan's retreat."""
     run = _Run(io, plan.arm, config, exe or ExecutionConfig(), kin, T_world_base, record)
+    run.up = plan.approach_height
     place = run.exe.place
     # the container as it was before the pick: what is in it already does not count
     reference = io.container_view(plan.arm, None, 0.0) if place.enabled else None
@@ -236,7 +238,7 @@ def recover(run: _Run) -> str:
     failed_step = run.rec.step
     run.rec.recovering = True
     try:
-        steps = plan_retreat(run.kin, q, run.T_world_base, run.cfg)
+        steps = plan_retreat(run.kin, q, run.T_world_base, run.cfg, run.up)
         if run.rec.lifted:
             steps = [s for s in steps if s.gripper_opening is None]
         run.steps(steps, checked=False)

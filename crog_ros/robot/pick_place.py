@@ -88,6 +88,7 @@ class PickPlacePlan:
     poses: dict  # name -> world tcp pose (4x4)
     yaw: float  # world yaw of the finger axis used
     planning_time: float  # s
+    approach_height: float = PickPlaceConfig.approach_height  # pre-grasp above the grasp [m]
 
     @property
     def segments(self) -> list[Segment]:
@@ -278,8 +279,12 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
     if scene is not None:  # up clear of the tallest neighbour before moving sideways
         lift_z = max(lift_z, scene.obstacle_top() + cfg.scene_clearance + 0.01 + hang)
     place_z = max(lift_z, container[2] + cfg.container_height + cfg.place_clearance + hang)
+    approach = cfg.approach_height
+    if scene is not None:  # tall neighbours around the grasp: come down from above them
+        near = scene.region_max(pos[:2], cfg.gripper_radius, exclude_target=True)
+        approach = max(approach, near + cfg.scene_clearance + 0.01 - pos[2])
     poses = {
-        "pregrasp": top_down_pose(pos + [0, 0, cfg.approach_height], yaw),
+        "pregrasp": top_down_pose(pos + [0, 0, approach], yaw),
         "grasp": top_down_pose(pos, yaw),
         "lift": top_down_pose([pos[0], pos[1], lift_z], yaw),
         "place": top_down_pose([container[0], container[1], place_z], yaw),
@@ -318,7 +323,7 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
     steps.append(PlanStep("release", gripper_opening=cfg.gripper.stroke, dwell=cfg.open_time))
     steps.append(PlanStep("retreat", P.segment(q["place"], q["home"], "retreat", s)))
 
-    plan = PickPlacePlan(arm, steps, q, poses, yaw, 0.0)
+    plan = PickPlacePlan(arm, steps, q, poses, yaw, 0.0, approach)
     P.check_motion(steps, scene, hang, others)
     violations = check_stream(plan.stream(), cfg.dt, cfg.limits, start=q_current)
     if violations:
@@ -328,14 +333,17 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
 
 
 def plan_retreat(kin: ArmKinematics, q_current, T_world_base,
-                 config: PickPlaceConfig | None = None) -> list[PlanStep]:
-    """Recovery after a failed grasp: open, straight up by the approach height, home."""
+                 config: PickPlaceConfig | None = None, up: float | None = None
+                 ) -> list[PlanStep]:
+    """Recovery after a failed grasp: open, straight up by `up` (default the approach
+    height: the plan's, which clears the neighbours it came down between), home."""
     cfg = config or PickPlaceConfig()
     P = _Planner(kin, T_world_base, cfg)
     q0 = np.asarray(q_current, float)
     T0 = kin.fk(q0)
     T_up = T0.copy()
-    T_up[:3, 3] += P.T_bw[:3, :3] @ np.array([0.0, 0.0, cfg.approach_height])
+    T_up[:3, 3] += P.T_bw[:3, :3] @ np.array([0.0, 0.0, cfg.approach_height if up is None
+                                              else up])
     q_up = P.solve(np.empty((0, 6)), T_up, q0, "retreat", jump_check=True)
     sc = cfg.speed_scaling * cfg.cartesian_speed_scaling
     steps = [PlanStep("release", gripper_opening=cfg.gripper.stroke, dwell=cfg.open_time)]
