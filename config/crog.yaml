@@ -18,6 +18,7 @@ arm:
     initial_scene_objects: 8
     catalog: ''
     clean: false
+    lockstep: false
     camera_pose_seed: -1
 
 perception:
@@ -70,6 +71,7 @@ grasp_executor:
     quality_weight: 0.5
     grasp_depth_share: 0.75
     place_check: true
+    lockstep: false
     place_camera_extrinsics: [0.0, 0.34, 1.25, 1.0, 0.0, 0.0, 0.0]
     place_timeout: 2.0
     left_base_pose: [-0.62, 0.0, 0.0, 0.0]

@@ -79,7 +79,7 @@ def _ask(c, obj, seg, category, request_id, depth_msgs, status, mask_pub, grasp_
     mask_pub.publish(image_msg((seg == obj.uid).astype(np.uint8) * 255, "mono8", frame.header))
     c.spin_for(0.2)
     req = ReferringGrasp(header=frame.header, request_id=request_id,
-                         instruction=f"pick the {category}")
+                         instruction=f"pick the {category}", mask_area=int((seg == obj.uid).sum()))
     rows = [[*r[:5], 1.0] for r in rects[:5]]
     if decoy:  # best-ranked: a grasp that misses, so the executor must retry with the next
         rows.insert(0, decoy_grasp(seg, centre))

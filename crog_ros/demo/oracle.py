@@ -57,7 +57,8 @@ class OraclePerception:
         rows = self.grasps(rgb, text, mask)
         self.mask_pub.publish(image_msg(mask.astype(np.uint8) * 255, "mono8", msg.header))
         time.sleep(0.05)  # the mask first: the executor matches it to the request's stamp
-        req = ReferringGrasp(header=msg.header, request_id=request_id, instruction=text)
+        req = ReferringGrasp(header=msg.header, request_id=request_id, instruction=text,
+                             mask_area=int(mask.sum()))
         req.grasps = [Grasp(x=float(r[0]), y=float(r[1]), width=float(r[2]), height=float(r[3]),
                             angle=float(r[4]), quality=float(r[5])) for r in rows]
         sent = time.monotonic()

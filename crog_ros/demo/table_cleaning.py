@@ -88,6 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="how instructions are said: everyday = requests, questions, 'please', "
                          "everyday names (the generator's training phrasing); plain = commands "
                          "with catalog names (as the shipped model was trained)")
+    ap.add_argument("--lockstep", action="store_true",
+                    help="the simulation steps only when the executor or the demo asks "
+                         "(nodes/lockstep.py): a rerun of a seed is the same run, decision for "
+                         "decision; sensor noise is frozen per scene. With --attach, set the "
+                         "arm and grasp_executor nodes' `lockstep` instead")
     ap.add_argument("--clean", action="store_true",
                     help="a tidy world: nominal camera and light, ideal colour and depth. "
                          "Default: sim/world.yaml variation and sensor noise, the camera "
@@ -117,6 +122,9 @@ class Demo:
             extra.setdefault(node, {})[name] = value
         if catalog:
             extra.setdefault("arm", {}).setdefault("catalog", catalog)
+        if args.lockstep:
+            for node in ("arm", "grasp_executor"):
+                extra.setdefault(node, {}).setdefault("lockstep", True)
         checkpoint = str(Path(args.checkpoint).resolve()) if args.checkpoint else ""
         if checkpoint and not Path(checkpoint).is_file():
             raise SystemExit(f"table_cleaning: checkpoint not found: {checkpoint}")
@@ -141,6 +149,7 @@ class Demo:
         os.environ.update(loopback_env(self.domain))
         self.runner = None
         self.client = None
+        self.stepper = None  # lockstep: the demo's StepClient
         self.oracle = None
         self.gif_path: Path | None = None
         self._attempt = None
@@ -161,6 +170,12 @@ class Demo:
             self.system.start_all()
         self.runner = ClientRunner(self.domain)
         self.client = self.runner.node
+        if self.args.lockstep:
+            from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+
+            from crog_ros.nodes.lockstep import DEMO, StepClient
+
+            self.stepper = StepClient(self.client, DEMO, MutuallyExclusiveCallbackGroup())
         if self.args.oracle_mask:
             from crog_ros.demo.oracle import OraclePerception
 
@@ -203,6 +218,34 @@ class Demo:
                 raise StartupFailure(f"nodes not ready after {timeout:.0f} s: {pending}")
             time.sleep(0.25)
         self.log(f"ready: {', '.join(names)} ({time.monotonic() - t0:.1f} s)")
+
+    def sim_now(self) -> float | None:
+        """Simulated time: the lockstep simulation's own answer, else the newest frame's."""
+        return self.stepper.step(0).time if self.stepper is not None else self.client.sim_time()
+
+    def advance(self, seconds: float = 0.0, frames: int = 0, timeout: float = 30.0) -> bool:
+        """Let simulated time pass: `seconds`, then until `frames` camera frames newer than
+        the start were rendered, and wait until the newest arrived. In lockstep the demo steps
+        the simulation itself (the number of steps depends on the simulation alone)."""
+        c = self.client
+        if self.stepper is None:
+            t = (c.sim_time() or 0.0) + seconds - (1e-3 if seconds else 0.0)
+            return c.wait_frames_after(t, max(1, frames), timeout=timeout)
+        from crog_ros.nodes.lockstep import HEARTBEAT
+        from crog_ros.sim.world import TIME_STEP
+
+        start = self.stepper.step(0)
+        state = self.stepper.step(round(seconds / TIME_STEP)) if seconds else start
+        rendered = {state.last_frame} if state.last_frame > start.time + 1e-9 else set()
+        while len(rendered) < frames:
+            state = self.stepper.step(12)
+            if state.last_frame > start.time + 1e-9:
+                rendered.add(state.last_frame)
+        arrived = c.wait_frames_after(state.last_frame - 1e-6, 1, timeout=timeout)
+        # the paused arm node sends its newest frame again every 0.5 s: after this the other
+        # nodes have it too, so perception answers on it and not on the one before
+        time.sleep(HEARTBEAT + 0.2)
+        return arrived
 
     def crash_check(self) -> str:
         if self.system is None:
@@ -259,8 +302,7 @@ class Demo:
             if not ok:
                 last = f"reset refused: {msg}"
                 continue
-            stamp = c.sim_time()
-            if not c.wait_frames_after(stamp, 2, timeout=30.0):
+            if not self.advance(frames=2):
                 raise RuntimeError("no camera frame after the scene reset")
             objects, seg = c.object_poses(with_segmentation=True)
             graph = scene_graph(objects, seg, self.catalog)
@@ -270,7 +312,7 @@ class Demo:
                 last = f"no referring expression for a {plan.category} (seed {seed})"
                 continue
             rec.seed, rec.num_objects = seed, len(objects)
-            return objects, seg, choice, c.sim_time()
+            return objects, seg, choice, self.sim_now()
         raise RuntimeError(f"scene set-up failed after 5 attempts: {last}")
 
     def run_trial(self, plan: S.TrialPlan, allow_restart: bool = True, images: bool = True
@@ -333,8 +375,7 @@ class Demo:
 
         # Let the released object come to rest before reading the ground truth.
         if out.terminal is not None:
-            t_end = c.sim_time() or 0.0
-            c.wait_frames_after(t_end + SETTLE_SIM_S - 1e-3, 1, timeout=10.0)
+            self.advance(SETTLE_SIM_S, 1, timeout=10.0)
 
         restart: list[str] = []
         if out.crash:
@@ -383,7 +424,7 @@ class Demo:
         rec.detail = "; ".join(x for x in (detail, rec.detail) if x)
         rec.outcome = "succeeded" if rec.succeeded else "failed"
         rec.wall_s = round(time.monotonic() - t0, 1)
-        sim1 = c.sim_time()
+        sim1 = self.sim_now()
         rec.sim_s = round((sim1 - sim0), 1) if sim1 is not None and sim0 is not None else 0.0
 
         if images:
@@ -431,7 +472,8 @@ class Demo:
     def config(self) -> dict:
         a = self.args
         return {"trials": a.trials, "setups": self.setups, "seed": a.seed, "clean": a.clean,
-                "real_time_factor": a.real_time_factor, "timeout": a.timeout,
+                "real_time_factor": a.real_time_factor, "lockstep": bool(a.lockstep),
+                "timeout": a.timeout,
                 "checkpoint": a.checkpoint or "default", "oracle_mask": bool(a.oracle_mask),
                 "domain_id": self.domain,
                 "node_parameters": self.node_params,
@@ -529,7 +571,7 @@ class Demo:
             if not ok:
                 print(f"reset refused: {msg}")
                 return None
-            c.wait_frames_after(c.sim_time(), 2, timeout=30.0)
+            self.advance(frames=2)
             objects, s = c.object_poses(with_segmentation=True)
             graph = scene_graph(objects, s, self.catalog)
             print(f"scene ({mode}, seed {sd}):")
@@ -584,7 +626,7 @@ class Demo:
                 label = next((o.label for o in objects if o.uid == g.best_uid), "nothing")
                 print(f"  mask is on {label} (IoU {g.best_iou:.2f})")
             if out.terminal is not None and out.terminal.node == "grasp_executor":
-                c.wait_frames_after((c.sim_time() or 0) + SETTLE_SIM_S, 1, timeout=10.0)
+                self.advance(SETTLE_SIM_S, 1, timeout=10.0)
                 objects, _ = c.object_poses(False)
                 placed = placed_objects(objects, self.catalog)
                 for arm, box in self.boxes.items():

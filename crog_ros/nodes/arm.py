@@ -42,6 +42,7 @@ from crog_ros.nodes.common import (
     run_node,
 )
 from crog_ros.nodes.convert import camera_info_msg, image_msg, pose7_msg, sec_to_stamp
+from crog_ros.nodes.lockstep import DONE_TOPIC, HEARTBEAT, STEP_TOPIC, StepRequest, done_msg
 from crog_ros.robot import ur5e
 from crog_ros.sim.catalog import Catalog
 from crog_ros.sim.robot import SimArmConfig, SimRobot
@@ -67,6 +68,9 @@ PARAMETERS = {
                      "sim/catalog.yaml; empty = the shipped one only (docs/your_objects.md)"),
     "clean": Param(False, "a tidy world: nominal camera and light, ideal colour and depth "
                    "(no sim/world.yaml variation or sensor noise)"),
+    "lockstep": Param(False, "step the simulation only on /sim/step requests (nodes/lockstep.py): "
+                      "the executor and the demo advance it, a rerun of a seed is the same run; "
+                      "sensor noise is then frozen per scene"),
     "camera_pose_seed": Param(-1, "camera mount: -1 = the nominal pose of sim/world.yaml, else a "
                               "pose jittered within variation.camera by this seed (published "
                               "on /sim/camera_pose; give it to the executor as "
@@ -120,6 +124,10 @@ class ArmNode(Node):
         if not self.world.clean:
             self.world.set_camera_pose(mounted_camera_pose(self.world.config,
                                                            int(p["camera_pose_seed"])))
+        self.lockstep = bool(p["lockstep"])
+        self._look_seed = 0
+        self._last_frame = -1.0  # stamp of the newest camera frame
+        self._camera_msgs: tuple = ()
         self._noise = self._new_look(0)
         self.robot = SimRobot.create(
             self.world, config=SimArmConfig(command_period=1.0 / float(p["control_rate"])))
@@ -130,6 +138,8 @@ class ArmNode(Node):
                                                          num_objects=int(p["initial_scene_objects"])))
             self._noise = self._new_look(int(p["initial_scene_seed"]))
         self._work: queue.Queue = queue.Queue()
+        self._steps: queue.Queue = queue.Queue()  # lockstep requests, in arrival order
+        self._received = {(a, k): 0 for a in ur5e.ARMS for k in ("setpoints", "gripper")}
         self._stop = threading.Event()
         self._stopped_published = {}
         self._stop_count = {arm: 0 for arm in self.robot.arms}
@@ -176,6 +186,10 @@ class ArmNode(Node):
                 Float64, f"/{arm}/speed_scaling_state_broadcaster/speed_scaling", 10)
         self.camera_pose_pub = self.create_publisher(PoseStamped, "/sim/camera_pose",
                                                      LATCHED_QOS)
+        if self.lockstep:
+            self.create_subscription(Float64MultiArray, STEP_TOPIC, self._on_step, COMMAND_QOS,
+                                     callback_group=commands)
+            self.done_pub = self.create_publisher(JointState, DONE_TOPIC, COMMAND_QOS)
         self._publish_camera_pose()
         self.create_service(ResetScene, "/sim/reset_scene", self._on_reset, callback_group=group)
         self.create_service(GetObjectPoses, "/sim/get_object_poses", self._on_poses,
@@ -197,7 +211,15 @@ class ArmNode(Node):
     def _reject(self, arm, what, reason):
         self.get_logger().warn(f"{arm}: {what} rejected: {reason}", throttle_duration_sec=1.0)
 
+    def _on_step(self, msg):
+        try:
+            self._steps.put(StepRequest.from_msg(msg))
+        except ValueError as err:
+            self.get_logger().warn(f"step request refused: {err}")
+
     def _on_command(self, arm, msg):
+        self._received[(arm, "setpoints")] = self._received.get((arm, "setpoints"), 0) + 1
+
         def apply():
             ok, reason = self.robot.arms[arm].command_positions(list(msg.data))
             if not ok:
@@ -227,6 +249,8 @@ class ArmNode(Node):
         self._work.put((apply, None))
 
     def _on_gripper(self, arm, msg):
+        self._received[(arm, "gripper")] = self._received.get((arm, "gripper"), 0) + 1
+
         def apply():
             ok, reason = self.robot.arms[arm].command_gripper(msg.data)
             if not ok:
@@ -303,7 +327,17 @@ class ArmNode(Node):
         rng = np.random.default_rng(np.random.SeedSequence([seed, LOOK_STREAM]))
         self.world.vary(rng, keep_camera=True)
         self._place_noise = np.random.default_rng(np.random.SeedSequence([seed, PLACE_STREAM]))
+        self._look_seed = int(seed)
         return rng
+
+    def _frame_noise(self) -> tuple[np.random.Generator, np.random.Generator]:
+        """(scene camera, place camera) noise of the next frame: the scene's streams, or in
+        lockstep the same draws for every frame of a scene (a still scene gives identical
+        frames, so which one a node answers on cannot matter)."""
+        if not self.lockstep:
+            return self._noise, self._place_noise
+        return tuple(np.random.default_rng(np.random.SeedSequence([self._look_seed, s, 1]))
+                     for s in (LOOK_STREAM, PLACE_STREAM))
 
     def _publish_camera_pose(self):
         """The true camera pose (world <- optical frame): what the executor's
@@ -317,18 +351,22 @@ class ArmNode(Node):
         self.camera_pose_pub.publish(msg)
 
     def _publish_camera(self):
+        noise, place_noise = self._frame_noise()
         rgb, depth, _ = self.world.render()
-        rgb, depth = self.world.sense(rgb, depth, self._noise)
+        rgb, depth = self.world.sense(rgb, depth, noise)
         header = self._header()
-        self.rgb_pub.publish(image_msg(rgb, "rgb8", header))
-        self.depth_pub.publish(image_msg(depth.astype(np.float32), "32FC1", header))
-        self.info_pub.publish(camera_info_msg(self.world.camera, header))
+        msgs = [(self.rgb_pub, image_msg(rgb, "rgb8", header)),
+                (self.depth_pub, image_msg(depth.astype(np.float32), "32FC1", header)),
+                (self.info_pub, camera_info_msg(self.world.camera, header))]
         if self.place_pubs is not None:
-            place = self.world.render_place(self._place_noise)
+            place = self.world.render_place(place_noise)
             header = Header(stamp=header.stamp,
                             frame_id=self.world.config["place_camera"].get("frame_id", ""))
-            self.place_pubs[0].publish(image_msg(place, "32FC1", header))
-            self.place_pubs[1].publish(camera_info_msg(self.world.place_camera, header))
+            msgs += [(self.place_pubs[0], image_msg(place, "32FC1", header)),
+                     (self.place_pubs[1], camera_info_msg(self.world.place_camera, header))]
+        for pub, msg in msgs:
+            pub.publish(msg)
+        self._camera_msgs, self._last_frame = tuple(msgs), self.robot.time
 
     def _publish_state(self):
         names, q, v = self.robot.joint_state()
@@ -373,28 +411,71 @@ class ArmNode(Node):
     def _simulate(self):
         p = self.params
         rtf = float(p["real_time_factor"])
-        js_every = max(1, round(1.0 / (TIME_STEP * float(p["joint_state_rate"]))))
-        cam_every = max(1, round(1.0 / (TIME_STEP * float(p["camera_rate"]))))
-        safety_every = max(1, round(0.04 / TIME_STEP))
+        self._every = (max(1, round(1.0 / (TIME_STEP * float(p["joint_state_rate"])))),
+                       max(1, round(0.04 / TIME_STEP)),
+                       max(1, round(1.0 / (TIME_STEP * float(p["camera_rate"])))))
+        if self.lockstep:
+            self._lockstep()
+            return
         wall0, sim0, k = time.monotonic(), self.robot.time, 0
         while not self._stop.is_set():
             self._drain()
-            self.robot.step(1)
-            k += 1
-            if p["publish_clock"]:
-                self.clock_pub.publish(Clock(clock=sec_to_stamp(self.robot.time)))
-            if k % js_every == 0:
-                self._publish_state()
-            if k % safety_every == 0:
-                self._publish_safety()
-            if k % cam_every == 0:
-                self._publish_camera()
+            k = self._step(k)
             if rtf > 0:
                 ahead = (self.robot.time - sim0) / rtf - (time.monotonic() - wall0)
                 if ahead > 0:
                     time.sleep(ahead)
                 elif ahead < -1.0:  # far behind (renders, resets): do not try to catch up
                     wall0, sim0 = time.monotonic(), self.robot.time
+
+    def _step(self, k: int) -> int:
+        """One physics step and what is published on its count `k` (returns k + 1)."""
+        js_every, safety_every, cam_every = self._every
+        self.robot.step(1)
+        k += 1
+        if self.params["publish_clock"]:
+            self.clock_pub.publish(Clock(clock=sec_to_stamp(self.robot.time)))
+        if k % js_every == 0:
+            self._publish_state()
+        if k % safety_every == 0:
+            self._publish_safety()
+        if k % cam_every == 0:
+            self._publish_camera()
+        return k
+
+    def _lockstep(self, heartbeat: float = HEARTBEAT, command_wait: float = 5.0):
+        """Step only on requests. While paused, the clock, the joint states and the newest
+        frame are published again every `heartbeat` s (wall) for late subscribers."""
+        k, beat = 0, 0.0
+        self._publish_camera()
+        while not self._stop.is_set():
+            self._drain()
+            try:
+                req = self._steps.get(timeout=0.001)
+            except queue.Empty:
+                if time.monotonic() - beat > heartbeat:
+                    beat = time.monotonic()
+                    self.clock_pub.publish(Clock(clock=sec_to_stamp(self.robot.time)))
+                    self._publish_state()
+                    self._publish_safety()
+                    for pub, msg in self._camera_msgs:
+                        pub.publish(msg)
+                continue
+            # the requester's commands first: DDS may deliver them after the request
+            deadline = time.monotonic() + command_wait
+            while any(self._received.get(key, 0) < n for key, n in req.counts.items()):
+                if time.monotonic() > deadline or self._stop.is_set():
+                    self.get_logger().error(f"step request {req.requester}:{req.seq}: commands "
+                                            f"missing after {command_wait:.0f} s; stepping")
+                    break
+                self._drain()
+                time.sleep(0.0002)
+            self._drain()
+            for _ in range(req.steps):
+                k = self._step(k)
+            names, q, _ = self.robot.joint_state()
+            self.done_pub.publish(done_msg(req, sec_to_stamp(self.robot.time), self._last_frame,
+                                           names, q))
 
     def _diagnose(self):
         wall0, sim0, _ = self._rtf

@@ -53,6 +53,7 @@ from crog_ros.nodes.convert import (
     pose_stamped_msg,
     stamp_to_sec,
 )
+from crog_ros.nodes.lockstep import EXECUTOR, StepClient
 from crog_ros.nodes.pick_action import PickActionServer
 from crog_ros.robot import ur5e
 from crog_ros.robot.execute import ExecutionConfig, ExecutionRecord, execute
@@ -63,7 +64,7 @@ from crog_ros.robot.pick_place import PickPlaceConfig
 from crog_ros.robot.place_check import ContainerView, PlaceCheckConfig
 from crog_ros.robot.task import ARM_CHOICES, TaskError, pick_with_retries, plan_task
 from crog_ros.robot.trajectory import JointLimits, StreamTiming
-from crog_ros.sim.world import load_world_config, place_camera_pose
+from crog_ros.sim.world import TIME_STEP, load_world_config, place_camera_pose
 from crog_ros.sync import FrameBuffer, NoFrameError
 from crog_ros.transforms import matrix_to_pose7, pose7_to_matrix
 
@@ -144,6 +145,8 @@ def _defaults() -> dict[str, Param]:
             matrix_to_pose7(place_camera_pose(cell)) if cell.get("place_camera")
             else [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
             "world <- place camera optical frame [x y z qx qy qz qw]"),
+        "lockstep": Param(False, "the arm node runs with lockstep:=true: execution advances the "
+                          "simulation itself, step by step (/sim/step)"),
         "place_timeout": Param(PlaceCheckConfig.timeout, "s (node clock) to wait for a place "
                                "camera frame after the retreat", 0.1, 60.0),
     }
@@ -205,6 +208,8 @@ class GraspExecutorNode(Node):
         self.T_world_place = pose7_to_matrix(p["place_camera_extrinsics"])
         self.place_camera = None
         self._place = FrameBuffer("place camera frame", 8)
+        self.stepper = (StepClient(self, EXECUTOR, MutuallyExclusiveCallbackGroup())
+                        if p["lockstep"] else None)
         self._io = _DdsArmIO(self)
         self._cancel = threading.Event()  # the running request's goal was canceled
         self._running: ReferringGrasp | None = None
@@ -369,14 +374,28 @@ class GraspExecutorNode(Node):
                     raise
                 time.sleep(0.01)
 
+    def _mask_for(self, req: ReferringGrasp, stamp: float):
+        """The request's target mask. Perception publishes it just before the request, on its
+        own topic, so it may arrive second: a request that has one (mask_area > 0) waits for it
+        as for its depth frame, or planning from the rectangles alone would differ."""
+        deadline = time.monotonic() + (float(self.params["input_wait"]) if req.mask_area else 0.0)
+        while True:
+            try:
+                return self._frame_for(self._masks, stamp, 1e-6)
+            except TaskError:
+                if time.monotonic() >= deadline or self._halt.is_set():
+                    if req.mask_area:
+                        self.get_logger().warn(f"{req.request_id}: its mask did not arrive; "
+                                               "planning from the grasp rectangles alone")
+                    return None  # the grasp rectangle alone then gives the depth
+                time.sleep(0.01)
+
     def _run(self, req: ReferringGrasp):
         self._status(req, TaskStatus.PLANNING)
+        self._io.synced = None  # lockstep: ask the simulation where it is before moving
         stamp = stamp_to_sec(req.header.stamp)
         camera, depth = self._inputs(stamp)
-        try:
-            mask = self._frame_for(self._masks, stamp, 1e-6)
-        except TaskError:
-            mask = None  # the grasp rectangle alone then gives the depth
+        mask = self._mask_for(req, stamp)
         max_age = float(self.params["joint_state_timeout"])
         choice = self.pick.arm_for(req.request_id) or self.params["arm"]
         allowed = [a for a in self.arms if not self._stopped[a]]
@@ -427,6 +446,9 @@ class GraspExecutorNode(Node):
                         "not looked for (place_check is false)"), task.plan.arm)
 
     def _joints_now(self, max_age: float) -> dict:
+        if self.stepper is not None:  # lockstep: where the simulation is now
+            state = self._io._state()
+            return {a: state.joints(ur5e.joint_names(ur5e.arm_prefix(a))) for a in self.arms}
         return {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
                 for a in self.arms}
 
@@ -489,15 +511,35 @@ class GraspExecutorNode(Node):
 class _DdsArmIO:
     """`robot.execute.ArmIO` over this node's topics: setpoints and gripper commands are
     published, joint states are the latest received, the clock is the node's (sim time in the
-    demo), waiting is a short wall sleep while that clock runs on."""
+    demo), waiting is a short wall sleep while that clock runs on.
+
+    With `lockstep` the simulation only moves when asked (nodes/lockstep.py): waiting steps it,
+    and the clock and the joint states are those of the last step's answer, so every decision
+    depends on the simulation alone."""
 
     def __init__(self, node: GraspExecutorNode):
         self.node = node
+        self.synced = None  # lockstep: the last step's answer (StepResult)
+
+    def _step(self, steps: int):
+        try:
+            self.synced = self.node.stepper.step(steps, stop=self.halted)
+        except TimeoutError as err:
+            raise TaskError("arm", str(err)) from err
+        return self.synced
+
+    def _state(self):
+        return self.synced if self.synced is not None else self._step(0)
 
     def now(self) -> float:
+        if self.node.stepper is not None:
+            return self._state().time
         return self.node._now()
 
     def wait(self, seconds: float) -> None:
+        if self.node.stepper is not None:
+            self._step(max(1, round(seconds / TIME_STEP)))
+            return
         time.sleep(min(max(seconds, 0.0002), 0.002))
 
     def start_segment(self, arm: str) -> None:
@@ -505,18 +547,28 @@ class _DdsArmIO:
 
     def send_setpoint(self, arm: str, q, due: float) -> None:
         self.node.cmd_pubs[arm].publish(Float64MultiArray(data=[float(v) for v in q]))
+        if self.node.stepper is not None:
+            self.node.stepper.sent[(arm, "setpoints")] += 1
         self.node._timing.record(due, self.now(), time.perf_counter())
 
     def command_gripper(self, arm: str, opening: float) -> None:
         self.node.grip_pubs[arm].publish(Float64(data=float(opening)))
+        if self.node.stepper is not None:
+            self.node.stepper.sent[(arm, "gripper")] += 1
 
     def joint_positions(self, arm: str) -> np.ndarray:
+        names = ur5e.joint_names(ur5e.arm_prefix(arm))
+        if self.node.stepper is not None:
+            return self._state().joints(names)
         # a lagging state only delays the settle wait (bounded by its timeout); planning is
         # where stale joints are refused
-        return self.node._arm_joints(arm, ur5e.joint_names(ur5e.arm_prefix(arm)),
-                                     self.node.execution.settle_timeout)
+        return self.node._arm_joints(arm, names, self.node.execution.settle_timeout)
 
     def finger_opening(self, arm: str) -> float:
+        if self.node.stepper is not None:
+            prefix = ur5e.arm_prefix(arm)
+            fingers = self._state().joints([prefix + n for n in ur5e.FINGER_JOINT_NAMES])
+            return float(self.node.config.gripper.stroke - fingers.sum())
         return self.node._finger_opening(ur5e.arm_prefix(arm))
 
     def stopped(self, arm: str) -> bool:
@@ -544,7 +596,10 @@ class _DdsArmIO:
             if (self.now() - t0 > timeout or time.monotonic() > wall_end or self.halted()
                     or since is None):
                 return None
-            time.sleep(0.01)
+            if node.stepper is not None and not self._state().last_frame > since:
+                self.wait(0.05)  # no frame rendered since: step on towards the next one
+            else:
+                time.sleep(0.01)  # rendered (or real time runs on): wait for it to arrive
 
 
 def main(args=None):
