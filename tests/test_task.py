@@ -188,6 +188,26 @@ def test_the_gripper_comes_down_from_above_a_tall_neighbour(setup):
     assert low.plan.approach_height == cfg.approach_height
 
 
+def test_the_approach_goes_over_tall_clutter_between_home_and_the_target(setup):
+    """A 25 cm box between the left arm's home and the target: the direct move would sweep the
+    gripper past it low, so the approach goes straight up first, across at the lift height and
+    straight down above the target."""
+    cam, kins, q, cfg = setup
+    depth, masks = scene_depth(cam, [box_at(0.0, 0.0), box_at(-0.10, 0.05, size=(0.05, 0.05),
+                                                                  z_top=0.25)])
+    task = plan_task(grasp_at(cam, [0.0, 0.0, 0.05]), depth, masks[0], cam, T_WORLD_CAM,
+                     kins, q, cfg, arm_choice="left")
+    approach = [s for s in task.plan.steps if s.name == "approach"]
+    assert len(approach) >= 3  # up, over, then straight down
+    lift = task.plan.waypoints["lift"]
+    over = next(a for a in approach if np.allclose(a.segment.positions[-1], lift, atol=1e-9))
+    T_wb = cfg.base_poses["left"]
+    T = T_wb @ kins["left"].fk(over.segment.positions[0])  # where it starts across
+    assert T[2, 3] + cfg.gripper.tcp_offset * T[2, 2] >= 0.25 + cfg.scene_clearance
+    np.testing.assert_allclose(approach[-1].segment.positions[-1], task.plan.waypoints["pregrasp"],
+                               atol=1e-9)
+
+
 def test_an_arm_is_not_planned_into_the_other_one(setup):
     from crog_ros.robot.pick_place import PlanningError, choose_arm
 

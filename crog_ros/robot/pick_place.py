@@ -307,8 +307,8 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
     s, sc = cfg.speed_scaling, cfg.speed_scaling * cfg.cartesian_speed_scaling
     op = (grasp.pregrasp_opening if math.isfinite(grasp.pregrasp_opening)
           else cfg.gripper.pregrasp_opening(grasp.opening_m))
-    steps = [PlanStep("open", gripper_opening=op)]
-    steps.append(PlanStep("approach", P.segment(q_current, q["pregrasp"], "approach", s)))
+    opening = [PlanStep("open", gripper_opening=op)]
+    steps = [PlanStep("approach", P.segment(q_current, q["pregrasp"], "approach", s))]
     descend = P.straight(q["pregrasp"], q["grasp"], targets["pregrasp"], targets["grasp"],
                          "descend", sc)
     steps += [PlanStep("descend", seg) for seg in descend]
@@ -317,14 +317,36 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
     # Up the same checked line to the pre-grasp height (a rest-to-rest profile played backwards
     # keeps its limits), then on up to the lift height.
     steps += [PlanStep("lift", _reversed(seg, "lift")) for seg in reversed(descend)]
-    steps += [PlanStep("lift", seg) for seg in P.straight(
-        q["pregrasp"], q["lift"], targets["pregrasp"], targets["lift"], "lift", sc)]
+    up = P.straight(q["pregrasp"], q["lift"], targets["pregrasp"], targets["lift"], "lift", sc)
+    steps += [PlanStep("lift", seg) for seg in up]
     steps.append(PlanStep("transfer", P.segment(q["lift"], q["place"], "transfer", s)))
     steps.append(PlanStep("release", gripper_opening=cfg.gripper.stroke, dwell=cfg.open_time))
     steps.append(PlanStep("retreat", P.segment(q["place"], q["home"], "retreat", s)))
+    try:
+        P.check_motion(opening + steps, scene, hang, others)
+        steps = opening + steps
+    except PlanningError as err:
+        if scene is None or not str(err).startswith("approach:"):
+            raise
+        # the direct move passes low over the clutter: straight up to the lift height (above
+        # everything in view) first, across to the lift pose above the grasp, then straight
+        # down the lift's line
+        T0 = kin.fk(q_current)
+        T_w = P.T_wb @ T0
+        rise = lift_z - (T_w[2, 3] + cfg.gripper.tcp_offset * T_w[2, 2])
+        q_up, via = q_current, []
+        if rise > 0:
+            T_up = T0.copy()
+            T_up[:3, 3] += P.T_bw[:3, :3] @ np.array([0.0, 0.0, rise])
+            q_up = P.solve(np.empty((0, 6)), T_up, q_current, "approach", jump_check=True)
+            via += [PlanStep("approach", seg)
+                    for seg in P.straight(q_current, q_up, T0, T_up, "approach", sc)]
+        via.append(PlanStep("approach", P.segment(q_up, q["lift"], "approach", s)))
+        via += [PlanStep("approach", _reversed(seg, "approach")) for seg in reversed(up)]
+        steps = opening + via + steps[1:]
+        P.check_motion(steps, scene, hang, others)
 
     plan = PickPlacePlan(arm, steps, q, poses, yaw, 0.0, approach)
-    P.check_motion(steps, scene, hang, others)
     violations = check_stream(plan.stream(), cfg.dt, cfg.limits, start=q_current)
     if violations:
         raise PlanningError(f"plan breaks a limit: {violations[0]}")
