@@ -40,11 +40,13 @@ class FrameBuffer:
         return list(self._frames)  # a copy: callbacks may append meanwhile
 
     def nearest(self, stamp: float, tolerance: float) -> Frame:
-        """The frame nearest ``stamp``; NoFrameError if none is within ``tolerance`` s."""
+        """The frame nearest ``stamp`` (the newest of equally near ones: a scene reset in a
+        paused simulation sends a new frame with the old stamp); NoFrameError if none is
+        within ``tolerance`` s."""
         frames = self.frames()
         if not frames:
             raise NoFrameError(f"no {self.what} received yet")
-        best = min(frames, key=lambda f: abs(f.stamp - stamp))
+        best = min(reversed(frames), key=lambda f: abs(f.stamp - stamp))
         if abs(best.stamp - stamp) > tolerance:
             raise NoFrameError(f"no {self.what} within {tolerance:.2f} s of t={stamp:.3f} "
                                f"(nearest of {len(frames)} is {best.stamp:.3f})")

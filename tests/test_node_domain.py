@@ -150,3 +150,15 @@ def test_perception_refuses_what_it_cannot_answer_and_says_why():
         assert pred.calls == calls  # refused before the network runs
     with pytest.raises(PerceptionError, match="too long for the model"):
         Perception(_Predictor(cut=True)).run(rgb, None, "the mug")
+
+
+def test_a_frame_buffer_gives_the_newest_of_frames_with_the_same_stamp():
+    """A scene reset in a paused (lockstep) simulation sends a new frame with the old stamp."""
+    from crog_ros.sync import FrameBuffer
+
+    buf = FrameBuffer("depth frame", 4)
+    buf.add(0.0, "before the reset")
+    buf.add(0.0, "after the reset")
+    assert buf.nearest(0.0, 0.01).data == "after the reset"
+    buf.add(0.2, "later")
+    assert buf.nearest(0.01, 0.05).data == "after the reset"
