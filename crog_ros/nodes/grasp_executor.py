@@ -358,6 +358,11 @@ class GraspExecutorNode(Node):
             self._run(req)
         finally:
             self._running = None
+            if self.stepper is not None and self._io.pending:
+                try:  # the steps the last wait asked for
+                    self._io.flush()
+                except TaskError as err:
+                    self.get_logger().warn(f"lockstep: {err}")
 
     def _inputs(self, stamp: float):
         """camera_info and the depth frame of the request, waiting briefly for late ones."""
@@ -392,7 +397,7 @@ class GraspExecutorNode(Node):
 
     def _run(self, req: ReferringGrasp):
         self._status(req, TaskStatus.PLANNING)
-        self._io.synced = None  # lockstep: ask the simulation where it is before moving
+        self._io.reset()
         stamp = stamp_to_sec(req.header.stamp)
         camera, depth = self._inputs(stamp)
         mask = self._mask_for(req, stamp)
@@ -447,7 +452,7 @@ class GraspExecutorNode(Node):
 
     def _joints_now(self, max_age: float) -> dict:
         if self.stepper is not None:  # lockstep: where the simulation is now
-            state = self._io._state()
+            state = self._io.flush()
             return {a: state.joints(ur5e.joint_names(ur5e.arm_prefix(a))) for a in self.arms}
         return {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
                 for a in self.arms}
@@ -519,26 +524,33 @@ class _DdsArmIO:
 
     def __init__(self, node: GraspExecutorNode):
         self.node = node
-        self.synced = None  # lockstep: the last step's answer (StepResult)
+        self.reset()
 
-    def _step(self, steps: int):
-        try:
-            self.synced = self.node.stepper.step(steps, stop=self.halted)
-        except TimeoutError as err:
-            raise TaskError("arm", str(err)) from err
+    def reset(self) -> None:
+        """A new request: ask the simulation where it is before anything else (lockstep)."""
+        self.synced = None  # the last step's answer (StepResult)
+        self.pending = 0  # steps waited for but not yet asked for
+
+    def flush(self):
+        """Lockstep: take the steps waited for, before anything is read or commanded (the
+        simulation's course is the same as stepping at once, with one answer per command)."""
+        if self.synced is None or self.pending:
+            steps, self.pending = self.pending, 0
+            try:
+                self.synced = self.node.stepper.step(steps, stop=self.halted)
+            except TimeoutError as err:
+                raise TaskError("arm", str(err)) from err
         return self.synced
-
-    def _state(self):
-        return self.synced if self.synced is not None else self._step(0)
 
     def now(self) -> float:
         if self.node.stepper is not None:
-            return self._state().time
+            state = self.synced if self.synced is not None else self.flush()
+            return state.time + self.pending * TIME_STEP
         return self.node._now()
 
     def wait(self, seconds: float) -> None:
         if self.node.stepper is not None:
-            self._step(max(1, round(seconds / TIME_STEP)))
+            self.pending += max(1, round(seconds / TIME_STEP))
             return
         time.sleep(min(max(seconds, 0.0002), 0.002))
 
@@ -546,20 +558,22 @@ class _DdsArmIO:
         self.node._timing.start_segment()
 
     def send_setpoint(self, arm: str, q, due: float) -> None:
-        self.node.cmd_pubs[arm].publish(Float64MultiArray(data=[float(v) for v in q]))
         if self.node.stepper is not None:
+            self.flush()
             self.node.stepper.sent[(arm, "setpoints")] += 1
+        self.node.cmd_pubs[arm].publish(Float64MultiArray(data=[float(v) for v in q]))
         self.node._timing.record(due, self.now(), time.perf_counter())
 
     def command_gripper(self, arm: str, opening: float) -> None:
-        self.node.grip_pubs[arm].publish(Float64(data=float(opening)))
         if self.node.stepper is not None:
+            self.flush()
             self.node.stepper.sent[(arm, "gripper")] += 1
+        self.node.grip_pubs[arm].publish(Float64(data=float(opening)))
 
     def joint_positions(self, arm: str) -> np.ndarray:
         names = ur5e.joint_names(ur5e.arm_prefix(arm))
         if self.node.stepper is not None:
-            return self._state().joints(names)
+            return self.flush().joints(names)
         # a lagging state only delays the settle wait (bounded by its timeout); planning is
         # where stale joints are refused
         return self.node._arm_joints(arm, names, self.node.execution.settle_timeout)
@@ -567,7 +581,7 @@ class _DdsArmIO:
     def finger_opening(self, arm: str) -> float:
         if self.node.stepper is not None:
             prefix = ur5e.arm_prefix(arm)
-            fingers = self._state().joints([prefix + n for n in ur5e.FINGER_JOINT_NAMES])
+            fingers = self.flush().joints([prefix + n for n in ur5e.FINGER_JOINT_NAMES])
             return float(self.node.config.gripper.stroke - fingers.sum())
         return self.node._finger_opening(ur5e.arm_prefix(arm))
 
@@ -596,7 +610,7 @@ class _DdsArmIO:
             if (self.now() - t0 > timeout or time.monotonic() > wall_end or self.halted()
                     or since is None):
                 return None
-            if node.stepper is not None and not self._state().last_frame > since:
+            if node.stepper is not None and not self.flush().last_frame > since:
                 self.wait(0.05)  # no frame rendered since: step on towards the next one
             else:
                 time.sleep(0.01)  # rendered (or real time runs on): wait for it to arrive
