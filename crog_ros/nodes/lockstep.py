@@ -32,6 +32,9 @@ STEP_TOPIC = "/sim/step"
 DONE_TOPIC = "/sim/step_done"
 EXECUTOR, DEMO = 1, 2  # requester ids
 HEARTBEAT = 0.5  # s (wall) between the paused arm node's repeats of clock, joints, newest frame
+# s (wall) without an answer before a step counts as lost: generous, as a timeout here decides
+# (a task fails "arm:"), and a starved 2-core machine once took more than 30 s for one answer
+STEP_TIMEOUT = 120.0
 COMMAND_KINDS = ("setpoints", "gripper")
 
 
@@ -94,8 +97,9 @@ class StepClient:
     def ready(self) -> bool:
         return self._pub.get_subscription_count() > 0
 
-    def step(self, steps: int, timeout: float = 30.0, stop=lambda: False) -> StepResult:
-        """Advance the simulation by `steps` physics steps (0: just report where it is)."""
+    def step(self, steps: int, timeout: float = STEP_TIMEOUT, stop=lambda: False) -> StepResult:
+        """Advance the simulation by `steps` physics steps (0: just report where it is);
+        TimeoutError after `timeout` s of wall time without an answer."""
         self._seq += 1
         seq = self._seq
         counts = [self.sent[(a, k)] for a in ur5e.ARMS for k in COMMAND_KINDS]
