@@ -155,3 +155,15 @@ def test_perception_refuses_what_it_cannot_answer_and_says_why():
     for depth in (np.zeros((24, 32), np.float32), (24, 32)):
         with pytest.raises(PerceptionError, match="depth 32x24 does not match colour 64x48"):
             Perception(pred).run(rgb, depth, "the mug")
+
+
+def test_a_frame_buffer_gives_the_newest_of_frames_with_the_same_stamp():
+    """A scene reset in a paused (lockstep) simulation sends a new frame with the old stamp."""
+    from crog_ros.sync import FrameBuffer
+
+    buf = FrameBuffer("depth frame", 4)
+    buf.add(0.0, "before the reset")
+    buf.add(0.0, "after the reset")
+    assert buf.nearest(0.0, 0.01).data == "after the reset"
+    buf.add(0.2, "later")
+    assert buf.nearest(0.01, 0.05).data == "after the reset"

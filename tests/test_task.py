@@ -170,6 +170,44 @@ def test_the_lift_clears_the_tallest_neighbour_before_moving_sideways(setup):
     assert low.plan.poses["lift"][2, 3] == pytest.approx(low.grasp.position[2] + cfg.lift_height)
 
 
+def test_the_gripper_comes_down_from_above_a_tall_neighbour(setup):
+    """A 22 cm bottle beside the target, clear of the fingers but within the gripper's sweep:
+    the pre-grasp goes up above it (the approach never passes low over it) and the descent
+    from there is straight; a retreat after a miss goes back up as high."""
+    cam, kins, q, cfg = setup
+    depth, masks = scene_depth(cam, [box_at(-0.15, 0.0), box_at(-0.15, -0.065, size=(0.04, 0.04),
+                                                                   z_top=0.22)])
+    task = plan_task(grasp_at(cam, [-0.15, 0.0, 0.05]), depth, masks[0], cam, T_WORLD_CAM,
+                     kins, q, cfg, arm_choice="left")
+    pre, grasp = task.plan.poses["pregrasp"][:3, 3], task.plan.poses["grasp"][:3, 3]
+    np.testing.assert_allclose(pre[:2], grasp[:2], atol=1e-9)
+    assert pre[2] >= 0.22 + cfg.scene_clearance
+    assert task.plan.approach_height == pytest.approx(pre[2] - grasp[2])
+    low = plan_task(grasp_at(cam, [-0.15, 0.0, 0.05]), table_depth(cam), None, cam, T_WORLD_CAM,
+                    kins, q, cfg, arm_choice="left")
+    assert low.plan.approach_height == cfg.approach_height
+
+
+def test_the_approach_goes_over_tall_clutter_between_home_and_the_target(setup):
+    """A 25 cm box between the left arm's home and the target: the direct move would sweep the
+    gripper past it low, so the approach goes straight up first, across at the lift height and
+    straight down above the target."""
+    cam, kins, q, cfg = setup
+    depth, masks = scene_depth(cam, [box_at(0.0, 0.0), box_at(-0.10, 0.05, size=(0.05, 0.05),
+                                                                  z_top=0.25)])
+    task = plan_task(grasp_at(cam, [0.0, 0.0, 0.05]), depth, masks[0], cam, T_WORLD_CAM,
+                     kins, q, cfg, arm_choice="left")
+    approach = [s for s in task.plan.steps if s.name == "approach"]
+    assert len(approach) >= 3  # up, over, then straight down
+    lift = task.plan.waypoints["lift"]
+    over = next(a for a in approach if np.allclose(a.segment.positions[-1], lift, atol=1e-9))
+    T_wb = cfg.base_poses["left"]
+    T = T_wb @ kins["left"].fk(over.segment.positions[0])  # where it starts across
+    assert T[2, 3] + cfg.gripper.tcp_offset * T[2, 2] >= 0.25 + cfg.scene_clearance
+    np.testing.assert_allclose(approach[-1].segment.positions[-1], task.plan.waypoints["pregrasp"],
+                               atol=1e-9)
+
+
 def test_an_arm_is_not_planned_into_the_other_one(setup):
     from crog_ros.robot.pick_place import PlanningError, choose_arm
 
@@ -200,3 +238,43 @@ def test_a_plan_depends_on_the_request_only(setup):
     for name, qa in first.plan.waypoints.items():
         np.testing.assert_array_equal(qa, second.plan.waypoints[name])
     np.testing.assert_array_equal(first.plan.stream(), second.plan.stream())
+
+
+def test_bad_input_fails_before_motion_and_the_arm_never_moves(setup):
+    """The issue's bad input, through the retry policy onto the simulated arm: each fails in
+    planning with its reason, and not one setpoint or gripper command reaches the arm."""
+    from crog_ros.robot.execute import execute
+    from crog_ros.robot.task import pick_with_retries
+    from crog_ros.sim.robot import SimArmIO, SimRobot
+    from crog_ros.sim.world import World
+
+    cam, kins, q, cfg = setup
+    depth, masks = scene_depth(cam, [box_at(-0.15, 0.0)])
+    region = scene_depth(cam, [box_at(-0.15, 0.0, size=(0.26, 0.26), z_top=0.001)])[1][0]
+    blind = np.where(region, 0.0, depth).astype(np.float32)  # no depth anywhere near it
+    border = masks[0].copy()
+    border[100:140, 0] = True
+    wide, wide_masks = scene_depth(cam, [box_at(-0.15, 0.0, size=(0.12, 0.10))])
+    cases = [(blind, masks[0], r"^depth: .*no valid depth"),
+             (depth, border, r"^mask: the target mask touches the image border"),
+             (wide, wide_masks[0], r"^grasp: the target is wider than the stroke in every "
+                                   r"direction tried")]
+    with World() as world:
+        robot = SimRobot.create(world)
+        io = SimArmIO(robot)
+        sent = []
+        io.send_setpoint = lambda arm, qq, due: sent.append(qq)  # would move the arm
+        io.command_gripper = lambda arm, opening: sent.append(opening)
+        before = robot.joint_state()[1].copy()
+        for d, mask, reason in cases:
+            def plan(tried, q_now, d=d, mask=mask):
+                return plan_task(grasp_at(cam, [-0.15, 0.0, 0.05]), d, mask, cam, T_WORLD_CAM,
+                                 kins, q_now, cfg, tried=tried)
+
+            def run(task, attempt):
+                execute(task.plan, io, cfg, kins[task.plan.arm], cfg.base_poses[task.plan.arm])
+
+            with pytest.raises(TaskError, match=reason):
+                pick_with_retries(plan, run, lambda: q, 2)
+        assert sent == []
+        np.testing.assert_array_equal(robot.joint_state()[1], before)

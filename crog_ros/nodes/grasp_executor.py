@@ -53,6 +53,7 @@ from crog_ros.nodes.convert import (
     pose_stamped_msg,
     stamp_to_sec,
 )
+from crog_ros.nodes.lockstep import EXECUTOR, StepClient
 from crog_ros.nodes.pick_action import PickActionServer
 from crog_ros.robot import ur5e
 from crog_ros.robot.execute import ExecutionConfig, ExecutionRecord, execute
@@ -60,9 +61,10 @@ from crog_ros.robot.grasp_check import GraspCheckConfig
 from crog_ros.robot.grasp_pose import GripperGeometry
 from crog_ros.robot.kinematics import ArmKinematics
 from crog_ros.robot.pick_place import PickPlaceConfig
+from crog_ros.robot.place_check import ContainerView, PlaceCheckConfig
 from crog_ros.robot.task import ARM_CHOICES, TaskError, pick_with_retries, plan_task
 from crog_ros.robot.trajectory import JointLimits, StreamTiming
-from crog_ros.sim.world import load_world_config
+from crog_ros.sim.world import TIME_STEP, load_world_config, place_camera_pose
 from crog_ros.sync import FrameBuffer, NoFrameError
 from crog_ros.transforms import matrix_to_pose7, pose7_to_matrix
 
@@ -113,8 +115,7 @@ def _defaults() -> dict[str, Param]:
                                 "ranked grasp", 1, 10),
         "frame_buffer": Param(30, "depth frames and masks kept to match a request's frame",
                               1, 1000),
-        "input_wait": Param(2.0, "s (wall) a request waits for its camera_info/depth (and its "
-                                  "mask, when it has one) to arrive",
+        "input_wait": Param(2.0, "s (wall) a request waits for its camera_info/depth to arrive",
                             0.0, 60.0),
         "goal_tolerance": Param(0.01, "rad; a segment is done when every joint is this close "
                                 "to its last setpoint (the gripper acts only then)", 0.0001, 1.0),
@@ -137,6 +138,17 @@ def _defaults() -> dict[str, Param]:
         "grasp_depth_share": Param(GraspCheckConfig.depth_share, "fingertips this share of the "
                                    "target's height below its top (at most finger_depth)",
                                    0.0, 1.0),
+        "place_check": Param(True, "after the release and the retreat, look into the container "
+                             "(/place_camera/depth/image_raw): SUCCEEDED only when the object "
+                             "is seen there, else FAILED place:"),
+        "place_camera_extrinsics": Param(
+            matrix_to_pose7(place_camera_pose(cell)) if cell.get("place_camera")
+            else [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+            "world <- place camera optical frame [x y z qx qy qz qw]"),
+        "lockstep": Param(False, "the arm node runs with lockstep:=true: execution advances the "
+                          "simulation itself, step by step (/sim/step)"),
+        "place_timeout": Param(PlaceCheckConfig.timeout, "s (node clock) to wait for a place "
+                               "camera frame after the retreat", 0.1, 60.0),
     }
     for arm, a in cell["arms"].items():
         out[f"{arm}_base_pose"] = Param([*a["base_xyz"], float(a["base_yaw"])],
@@ -189,8 +201,15 @@ class GraspExecutorNode(Node):
         self.inputs = DroppedInputs(self.get_logger())
         self._joints: dict[str, tuple[float, float]] = {}  # name -> (position, sim time)
         self._stopped = {a: False for a in self.arms}
-        self.execution = ExecutionConfig(goal_tolerance=float(p["goal_tolerance"]),
-                                         settle_timeout=float(p["settle_timeout"]))
+        self.execution = ExecutionConfig(
+            goal_tolerance=float(p["goal_tolerance"]), settle_timeout=float(p["settle_timeout"]),
+            place=PlaceCheckConfig(enabled=bool(p["place_check"]),
+                                   timeout=float(p["place_timeout"])))
+        self.T_world_place = pose7_to_matrix(p["place_camera_extrinsics"])
+        self.place_camera = None
+        self._place = FrameBuffer("place camera frame", 8)
+        self.stepper = (StepClient(self, EXECUTOR, MutuallyExclusiveCallbackGroup())
+                        if p["lockstep"] else None)
         self._io = _DdsArmIO(self)
         self._cancel = threading.Event()  # the running request's goal was canceled
         self._running: ReferringGrasp | None = None
@@ -210,6 +229,10 @@ class GraspExecutorNode(Node):
                                  SENSOR_QOS, callback_group=io)
         self.create_subscription(Image, "/crog/mask", self._on_mask, RELIABLE_QOS,
                                  callback_group=io)
+        self.create_subscription(Image, "/place_camera/depth/image_raw", self._on_place,
+                                 SENSOR_QOS, callback_group=io)
+        self.create_subscription(CameraInfo, "/place_camera/depth/camera_info",
+                                 self._on_place_info, SENSOR_QOS, callback_group=io)
         # joint states come at >= 125 Hz: their own group, so they never delay camera frames
         self.create_subscription(JointState, "/joint_states", self._on_joints, SENSOR_QOS,
                                  callback_group=MutuallyExclusiveCallbackGroup())
@@ -244,6 +267,19 @@ class GraspExecutorNode(Node):
             self.inputs.ok("depth frame")
         except ImageError as err:
             self.inputs.dropped("depth frame", err)
+
+    def _on_place(self, msg):
+        try:
+            self._place.add(stamp_to_sec(msg.header.stamp), depth_from_msg(msg))
+            self.inputs.ok("place camera frame")
+        except ImageError as err:
+            self.inputs.dropped("place camera frame", err)
+
+    def _on_place_info(self, msg):
+        try:
+            self.place_camera = camera_from_info(msg)
+        except ValueError as err:
+            self.inputs.dropped("place camera_info", err)
 
     def _on_mask(self, msg):
         try:
@@ -322,6 +358,11 @@ class GraspExecutorNode(Node):
             self._run(req)
         finally:
             self._running = None
+            if self.stepper is not None and self._io.pending:
+                try:  # the steps the last wait asked for
+                    self._io.flush()
+                except TaskError as err:
+                    self.get_logger().warn(f"lockstep: {err}")
 
     def _inputs(self, stamp: float):
         """camera_info and the depth frame of the request, waiting briefly for late ones."""
@@ -338,27 +379,28 @@ class GraspExecutorNode(Node):
                     raise
                 time.sleep(0.01)
 
-    def _mask_for(self, stamp: float, wait: bool):
-        """The target mask of the request's frame, or None (the grasp rectangle alone then
-        gives the depth). Perception publishes /crog/grasps before /crog/mask, so a request
-        with a mask (mask_area > 0) waits for it, up to input_wait."""
-        deadline = time.monotonic() + (float(self.params["input_wait"]) if wait else 0.0)
+    def _mask_for(self, req: ReferringGrasp, stamp: float):
+        """The request's target mask. Perception publishes it just before the request, on its
+        own topic, so it may arrive second: a request that has one (mask_area > 0) waits for it
+        as for its depth frame, or planning from the rectangles alone would differ."""
+        deadline = time.monotonic() + (float(self.params["input_wait"]) if req.mask_area else 0.0)
         while True:
             try:
                 return self._frame_for(self._masks, stamp, 1e-6)
             except TaskError:
-                if time.monotonic() > deadline or self._halt.is_set():
-                    if wait:
-                        self.get_logger().warn("no /crog/mask for the request's frame within "
-                                               "input_wait: planning without the mask")
-                    return None
-                time.sleep(0.005)
+                if time.monotonic() >= deadline or self._halt.is_set():
+                    if req.mask_area:
+                        self.get_logger().warn(f"{req.request_id}: its mask did not arrive; "
+                                               "planning from the grasp rectangles alone")
+                    return None  # the grasp rectangle alone then gives the depth
+                time.sleep(0.01)
 
     def _run(self, req: ReferringGrasp):
         self._status(req, TaskStatus.PLANNING)
+        self._io.reset()
         stamp = stamp_to_sec(req.header.stamp)
         camera, depth = self._inputs(stamp)
-        mask = self._mask_for(stamp, wait=req.mask_area > 0)
+        mask = self._mask_for(req, stamp)
         max_age = float(self.params["joint_state_timeout"])
         choice = self.pick.arm_for(req.request_id) or self.params["arm"]
         allowed = [a for a in self.arms if not self._stopped[a]]
@@ -403,10 +445,15 @@ class GraspExecutorNode(Node):
             may_retry=lambda t: not (self._stopped[t.plan.arm] or self._halt.is_set()
                                      or self._cancel.is_set()),
             on_retry=retrying)
-        self._status(req, TaskStatus.SUCCEEDED, "object held to the container and released "
-                     "there", task.plan.arm)
+        placed = self._records[task.plan.arm].placed
+        self._status(req, TaskStatus.SUCCEEDED, "object held to the container, released and "
+                     + (f"seen there ({placed})" if placed else
+                        "not looked for (place_check is false)"), task.plan.arm)
 
     def _joints_now(self, max_age: float) -> dict:
+        if self.stepper is not None:  # lockstep: where the simulation is now
+            state = self._io.flush()
+            return {a: state.joints(ur5e.joint_names(ur5e.arm_prefix(a))) for a in self.arms}
         return {a: self._arm_joints(a, ur5e.joint_names(ur5e.arm_prefix(a)), max_age)
                 for a in self.arms}
 
@@ -469,34 +516,73 @@ class GraspExecutorNode(Node):
 class _DdsArmIO:
     """`robot.execute.ArmIO` over this node's topics: setpoints and gripper commands are
     published, joint states are the latest received, the clock is the node's (sim time in the
-    demo), waiting is a short wall sleep while that clock runs on."""
+    demo), waiting is a short wall sleep while that clock runs on.
+
+    With `lockstep` the simulation only moves when asked (nodes/lockstep.py): waiting steps it,
+    and the clock and the joint states are those of the last step's answer, so every decision
+    depends on the simulation alone."""
 
     def __init__(self, node: GraspExecutorNode):
         self.node = node
+        self.reset()
+
+    def reset(self) -> None:
+        """A new request: ask the simulation where it is before anything else (lockstep)."""
+        self.synced = None  # the last step's answer (StepResult)
+        self.pending = 0  # steps waited for but not yet asked for
+
+    def flush(self):
+        """Lockstep: take the steps waited for, before anything is read or commanded (the
+        simulation's course is the same as stepping at once, with one answer per command)."""
+        if self.synced is None or self.pending:
+            steps, self.pending = self.pending, 0
+            try:
+                self.synced = self.node.stepper.step(steps, stop=self.halted)
+            except TimeoutError as err:
+                raise TaskError("arm", str(err)) from err
+        return self.synced
 
     def now(self) -> float:
+        if self.node.stepper is not None:
+            state = self.synced if self.synced is not None else self.flush()
+            return state.time + self.pending * TIME_STEP
         return self.node._now()
 
     def wait(self, seconds: float) -> None:
+        if self.node.stepper is not None:
+            self.pending += max(1, round(seconds / TIME_STEP))
+            return
         time.sleep(min(max(seconds, 0.0002), 0.002))
 
     def start_segment(self, arm: str) -> None:
         self.node._timing.start_segment()
 
     def send_setpoint(self, arm: str, q, due: float) -> None:
+        if self.node.stepper is not None:
+            self.flush()
+            self.node.stepper.sent[(arm, "setpoints")] += 1
         self.node.cmd_pubs[arm].publish(Float64MultiArray(data=[float(v) for v in q]))
         self.node._timing.record(due, self.now(), time.perf_counter())
 
     def command_gripper(self, arm: str, opening: float) -> None:
+        if self.node.stepper is not None:
+            self.flush()
+            self.node.stepper.sent[(arm, "gripper")] += 1
         self.node.grip_pubs[arm].publish(Float64(data=float(opening)))
 
     def joint_positions(self, arm: str) -> np.ndarray:
+        names = ur5e.joint_names(ur5e.arm_prefix(arm))
+        if self.node.stepper is not None:
+            return self.flush().joints(names)
         # a lagging state only delays the settle wait (bounded by its timeout); planning is
         # where stale joints are refused
-        return self.node._arm_joints(arm, ur5e.joint_names(ur5e.arm_prefix(arm)),
-                                     self.node.execution.settle_timeout)
+        return self.node._arm_joints(arm, names, self.node.execution.settle_timeout)
 
     def finger_opening(self, arm: str) -> float:
+        if self.node.stepper is not None:
+            prefix = ur5e.arm_prefix(arm)
+            fingers = self.flush().joints([prefix + n for n in ur5e.FINGER_JOINT_NAMES])
+            return float(self.node.config.gripper.stroke - fingers.sum())
         return self.node._finger_opening(ur5e.arm_prefix(arm))
 
     def stopped(self, arm: str) -> bool:
@@ -507,6 +593,27 @@ class _DdsArmIO:
 
     def canceled(self) -> bool:
         return self.node._cancel.is_set()
+
+    def container_view(self, arm: str, since: float | None, timeout: float):
+        """The first place camera frame stamped after `since` (None: the newest), waiting on
+        the node clock (and at most `timeout` + 5 s of wall time, should the clock stop)."""
+        node = self.node
+        t0, wall_end = self.now(), time.monotonic() + timeout + 5.0
+        while True:
+            frames = sorted(node._place.frames(), key=lambda f: f.stamp)
+            if since is not None:
+                frames = [f for f in frames if f.stamp > since]
+            cam = node.place_camera
+            if frames and cam is not None:
+                f = frames[-1] if since is None else frames[0]
+                return ContainerView(f.data, cam, node.T_world_place, f.stamp)
+            if (self.now() - t0 > timeout or time.monotonic() > wall_end or self.halted()
+                    or since is None):
+                return None
+            if node.stepper is not None and not self.flush().last_frame > since:
+                self.wait(0.05)  # no frame rendered since: step on towards the next one
+            else:
+                time.sleep(0.01)  # rendered (or real time runs on): wait for it to arrive
 
 
 def main(args=None):

@@ -33,12 +33,23 @@ def _container_height() -> float:
     return float(ur5e.load_cell()["container"]["inner_size"][2])
 
 
+def _container_inner() -> tuple[float, float]:
+    x, y, _ = ur5e.load_cell()["container"]["inner_size"]
+    return float(x), float(y)
+
+
+def _container_wall() -> float:
+    return float(ur5e.load_cell()["container"].get("wall", 0.0))
+
+
 @dataclass
 class PickPlaceConfig:
     approach_height: float = 0.10  # pre-grasp tcp above the grasp [m]
     lift_height: float = 0.20  # lift tcp above the grasp [m]
     place_clearance: float = 0.05  # held object's bottom above the container rim [m]
     container_height: float = field(default_factory=_container_height)
+    container_inner: tuple = field(default_factory=_container_inner)  # inner x, y [m]
+    container_wall: float = field(default_factory=_container_wall)  # floor thickness [m]
     home: np.ndarray = field(default_factory=lambda: ur5e.HOME.copy())
     limits: JointLimits = field(default_factory=JointLimits)
     dt: float = 1.0 / ur5e.CONTROL_RATE_HZ
@@ -77,6 +88,7 @@ class PickPlacePlan:
     poses: dict  # name -> world tcp pose (4x4)
     yaw: float  # world yaw of the finger axis used
     planning_time: float  # s
+    approach_height: float = PickPlaceConfig.approach_height  # pre-grasp above the grasp [m]
 
     @property
     def segments(self) -> list[Segment]:
@@ -267,8 +279,12 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
     if scene is not None:  # up clear of the tallest neighbour before moving sideways
         lift_z = max(lift_z, scene.obstacle_top() + cfg.scene_clearance + 0.01 + hang)
     place_z = max(lift_z, container[2] + cfg.container_height + cfg.place_clearance + hang)
+    approach = cfg.approach_height
+    if scene is not None:  # tall neighbours around the grasp: come down from above them
+        near = scene.region_max(pos[:2], cfg.gripper_radius, exclude_target=True)
+        approach = max(approach, near + cfg.scene_clearance + 0.01 - pos[2])
     poses = {
-        "pregrasp": top_down_pose(pos + [0, 0, cfg.approach_height], yaw),
+        "pregrasp": top_down_pose(pos + [0, 0, approach], yaw),
         "grasp": top_down_pose(pos, yaw),
         "lift": top_down_pose([pos[0], pos[1], lift_z], yaw),
         "place": top_down_pose([container[0], container[1], place_z], yaw),
@@ -291,8 +307,8 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
     s, sc = cfg.speed_scaling, cfg.speed_scaling * cfg.cartesian_speed_scaling
     op = (grasp.pregrasp_opening if math.isfinite(grasp.pregrasp_opening)
           else cfg.gripper.pregrasp_opening(grasp.opening_m))
-    steps = [PlanStep("open", gripper_opening=op)]
-    steps.append(PlanStep("approach", P.segment(q_current, q["pregrasp"], "approach", s)))
+    opening = [PlanStep("open", gripper_opening=op)]
+    steps = [PlanStep("approach", P.segment(q_current, q["pregrasp"], "approach", s))]
     descend = P.straight(q["pregrasp"], q["grasp"], targets["pregrasp"], targets["grasp"],
                          "descend", sc)
     steps += [PlanStep("descend", seg) for seg in descend]
@@ -301,14 +317,36 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
     # Up the same checked line to the pre-grasp height (a rest-to-rest profile played backwards
     # keeps its limits), then on up to the lift height.
     steps += [PlanStep("lift", _reversed(seg, "lift")) for seg in reversed(descend)]
-    steps += [PlanStep("lift", seg) for seg in P.straight(
-        q["pregrasp"], q["lift"], targets["pregrasp"], targets["lift"], "lift", sc)]
+    up = P.straight(q["pregrasp"], q["lift"], targets["pregrasp"], targets["lift"], "lift", sc)
+    steps += [PlanStep("lift", seg) for seg in up]
     steps.append(PlanStep("transfer", P.segment(q["lift"], q["place"], "transfer", s)))
     steps.append(PlanStep("release", gripper_opening=cfg.gripper.stroke, dwell=cfg.open_time))
     steps.append(PlanStep("retreat", P.segment(q["place"], q["home"], "retreat", s)))
+    try:
+        P.check_motion(opening + steps, scene, hang, others)
+        steps = opening + steps
+    except PlanningError as err:
+        if scene is None or not str(err).startswith("approach:"):
+            raise
+        # the direct move passes low over the clutter: straight up to the lift height (above
+        # everything in view) first, across to the lift pose above the grasp, then straight
+        # down the lift's line
+        T0 = kin.fk(q_current)
+        T_w = P.T_wb @ T0
+        rise = lift_z - (T_w[2, 3] + cfg.gripper.tcp_offset * T_w[2, 2])
+        q_up, via = q_current, []
+        if rise > 0:
+            T_up = T0.copy()
+            T_up[:3, 3] += P.T_bw[:3, :3] @ np.array([0.0, 0.0, rise])
+            q_up = P.solve(np.empty((0, 6)), T_up, q_current, "approach", jump_check=True)
+            via += [PlanStep("approach", seg)
+                    for seg in P.straight(q_current, q_up, T0, T_up, "approach", sc)]
+        via.append(PlanStep("approach", P.segment(q_up, q["lift"], "approach", s)))
+        via += [PlanStep("approach", _reversed(seg, "approach")) for seg in reversed(up)]
+        steps = opening + via + steps[1:]
+        P.check_motion(steps, scene, hang, others)
 
-    plan = PickPlacePlan(arm, steps, q, poses, yaw, 0.0)
-    P.check_motion(steps, scene, hang, others)
+    plan = PickPlacePlan(arm, steps, q, poses, yaw, 0.0, approach)
     violations = check_stream(plan.stream(), cfg.dt, cfg.limits, start=q_current)
     if violations:
         raise PlanningError(f"plan breaks a limit: {violations[0]}")
@@ -317,14 +355,17 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
 
 
 def plan_retreat(kin: ArmKinematics, q_current, T_world_base,
-                 config: PickPlaceConfig | None = None) -> list[PlanStep]:
-    """Recovery after a failed grasp: open, straight up by the approach height, home."""
+                 config: PickPlaceConfig | None = None, up: float | None = None
+                 ) -> list[PlanStep]:
+    """Recovery after a failed grasp: open, straight up by `up` (default the approach
+    height: the plan's, which clears the neighbours it came down between), home."""
     cfg = config or PickPlaceConfig()
     P = _Planner(kin, T_world_base, cfg)
     q0 = np.asarray(q_current, float)
     T0 = kin.fk(q0)
     T_up = T0.copy()
-    T_up[:3, 3] += P.T_bw[:3, :3] @ np.array([0.0, 0.0, cfg.approach_height])
+    T_up[:3, 3] += P.T_bw[:3, :3] @ np.array([0.0, 0.0, cfg.approach_height if up is None
+                                              else up])
     q_up = P.solve(np.empty((0, 6)), T_up, q0, "retreat", jump_check=True)
     sc = cfg.speed_scaling * cfg.cartesian_speed_scaling
     steps = [PlanStep("release", gripper_opening=cfg.gripper.stroke, dwell=cfg.open_time)]
