@@ -240,7 +240,7 @@ def test_numpy_fk_jacobian_and_frames_equal_pytorch_kinematics(kin):
                                          for n in names], axis=1), atol=1e-12)
 
 
-# waypoints planned for these grasps with pytorch-kinematics (torch) doing the FK and the solve
+# waypoints planned for these grasps before planning's FK moved from torch to numpy
 PLANNED = [
     ((-0.2, 0.1, 0.3), "left", {
         "pregrasp": [-0.080136, -1.622515, 2.17951, -2.127791, -1.570796, 1.190661],
@@ -267,27 +267,3 @@ def test_plans_stay_what_they_were(grasp, arm, waypoints):
     assert plan.arm == arm
     for name, q in waypoints.items():
         np.testing.assert_allclose(plan.waypoints[name], q, atol=2e-6)
-
-
-def test_numpy_ik_iterates_equal_pytorch_kinematics_solver(kin):
-    """The port of PseudoInverseIK (kinematics._solve) against the library's own solver with the
-    settings the port keeps: the same iterates, seed alone and with restarts."""
-    import pytorch_kinematics as pk
-    import torch
-
-    c = kin.config
-    rng = np.random.default_rng(5)
-    for _ in range(4):
-        q_true = rng.uniform(-3, 3, (3, 6))
-        targets = kin.fk(q_true)
-        seed = q_true[0] + rng.normal(0, 0.5, 6)
-        for configs, iterations in ((seed[None], c.seed_iterations),
-                                    (kin._retry_configs(seed), c.max_iterations)):
-            solver = pk.PseudoInverseIK(
-                kin.chain, pos_tolerance=c.pos_tolerance, rot_tolerance=c.rot_tolerance,
-                retry_configs=torch.as_tensor(configs), max_iterations=iterations, lr=c.lr,
-                early_stopping_any_converged=True, early_stopping_no_improvement="all",
-                enforce_joint_limits=False)
-            ref = solver.solve(pk.Transform3d(matrix=torch.as_tensor(targets))).solutions
-            np.testing.assert_allclose(kin._solve(targets, configs, iterations), ref.numpy(),
-                                       atol=1e-8)

@@ -3,10 +3,9 @@
 IK settings follow the measurements in shared/reference/ros_ur_reference.md §3: lr=1.0 (the
 README's 0.2 is slow for the UR), early stopping once any start converges, the current joints
 tried alone first so the answer stays on the seed's branch (random restarts only when that
-fails), and convergence re-checked by FK. pytorch-kinematics parses the URDF into its chain;
-FK, Jacobians and its PseudoInverseIK iteration then run in numpy on that chain's data
-(`_NumpyChain`, `_solve`; tests/test_kinematics.py holds them to the library's own numbers):
-on the small batches of planning, torch's per-call overhead was most of the planning time.
+fails), and convergence re-checked by FK. The FK, frame positions and Jacobians this module
+asks for itself are numpy on pytorch-kinematics' own chain data (`_NumpyChain`): for the small
+batches of planning, torch's per-call overhead made them most of the planning time.
 """
 import math
 from dataclasses import dataclass
@@ -58,49 +57,6 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
     s = np.linalg.norm(w, axis=-1, keepdims=True)
     angle = np.arctan2(s, (np.trace(R, axis1=-2, axis2=-1)[..., None] - 1) / 2)
     return w * np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 1.0)
-
-
-_IK_REGULARISATION = 1e-9  # pytorch-kinematics' defaults, kept by this port of its solver
-_IK_LM_DAMPING = 0.1
-_IK_PATIENCE = 2
-
-
-def _matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) -> (..., 4) w x y z, the best-conditioned of the four candidates (as
-    pytorch-kinematics / pytorch3d compute it)."""
-    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
-    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
-    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
-    q_abs = np.sqrt(np.maximum(np.stack([1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22,
-                                         1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22], -1), 0.0))
-    cand = np.stack([
-        np.stack([q_abs[..., 0] ** 2, m21 - m12, m02 - m20, m10 - m01], -1),
-        np.stack([m21 - m12, q_abs[..., 1] ** 2, m10 + m01, m02 + m20], -1),
-        np.stack([m02 - m20, m10 + m01, q_abs[..., 2] ** 2, m12 + m21], -1),
-        np.stack([m10 - m01, m20 + m02, m21 + m12, q_abs[..., 3] ** 2], -1)], -2)
-    cand = cand / (2.0 * np.maximum(q_abs[..., None], 0.1))
-    best = np.argmax(q_abs, axis=-1)
-    return np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
-
-
-def _quaternion_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a * b (w x y z), standardised to w >= 0."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    out = np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                    aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw],
-                   -1)
-    return np.where(out[..., :1] < 0, -out, out)
-
-
-def _quaternion_to_axis_angle(q: np.ndarray) -> np.ndarray:
-    norms = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    half = np.arctan2(norms, q[..., :1])
-    angles = 2 * half
-    with np.errstate(invalid="ignore", divide="ignore"):
-        large = np.sin(half) / angles
-    ratio = np.where(np.abs(angles) < 1e-6, 0.5 - angles * angles / 48, large)
-    return q[..., 1:] / ratio
 
 
 class _NumpyChain:
@@ -170,6 +126,7 @@ class ArmKinematics:
         self.joint_names = self.chain.get_joint_parameter_names()
         low, high = self.chain.get_joint_limits()
         self.low, self.high = np.asarray(low, float), np.asarray(high, float)
+        self._solvers: dict[int, pk.PseudoInverseIK] = {}  # by number of starts
         self._np = _NumpyChain(self.chain)
         # Rigid distances between consecutive frames bound how far the tip gets from the shoulder.
         zero = torch.zeros(1, len(self.joint_names), dtype=self.config.dtype)
@@ -201,59 +158,23 @@ class ArmKinematics:
         return np.clip(np.vstack([jitter, rand]), self.low, self.high)
 
     def _solve(self, targets: np.ndarray, configs: np.ndarray, iterations: int) -> np.ndarray:
-        """(m,4,4) targets from (R,6) starts -> (m, R, 6) iterates: pytorch-kinematics'
-        PseudoInverseIK as this module configured it (lr, damped least squares with its
-        1e-9 + 0.1 |dx|^2 damping, quaternion pose error, a problem stops once any start
-        converges or every start went 2 iterations without improving, converged starts keep
-        their first converged iterate; no limit clamping: limits are met by 2 pi wrapping in
-        wrap_near, every joint spans >= 2 pi), in numpy: the same steps without torch's
-        per-call overhead on these small batches."""
+        """pk solve of (m,4,4) targets from (R,6) starts -> (m, R, 6) last iterates."""
         c = self.config
-        M, R = len(targets), len(configs)
-        q = np.tile(np.asarray(configs, np.float64), (M, 1))  # target-major, as pk repeats
-        t_pos = np.repeat(targets[:, :3, 3], R, axis=0)
-        t_quat = np.repeat(_matrix_to_quaternion(targets[:, :3, :3]), R, axis=0)
-        solutions = np.zeros((M, R, q.shape[1]))
-        converged = np.zeros((M, R), bool)
-        remaining = np.ones(M, bool)
-        eye = np.eye(6)
-
-        def step(q):
-            J, T = self._np.jacobian(q)
-            diff = _quaternion_multiply(t_quat, _matrix_to_quaternion(T[:, :3, :3])
-                                        * np.array([1.0, -1.0, -1.0, -1.0]))
-            dx = np.concatenate([t_pos - T[:, :3, 3], _quaternion_to_axis_angle(diff)], axis=1)
-            mu = _IK_REGULARISATION + _IK_LM_DAMPING * np.sum(dx * dx, axis=1)
-            A = J @ J.transpose(0, 2, 1) + mu[:, None, None] * eye
-            dq = (J.transpose(0, 2, 1) @ np.linalg.solve(A, dx[..., None]))[..., 0]
-            return dq, dx
-
-        def update(q, dx):
-            e = dx.reshape(M, R, 6)
-            ok = ((np.linalg.norm(e[..., :3], axis=-1) < c.pos_tolerance)
-                  & (np.linalg.norm(e[..., 3:], axis=-1) < c.rot_tolerance))
-            remaining[ok.any(axis=1)] = False
-            solutions[...] = np.where(converged[..., None], solutions, q.reshape(M, R, -1))
-            converged[...] = converged | ok
-
-        err_min = counter = None
-        for _ in range(iterations):
-            if not remaining.any():
-                break
-            dq, dx = step(q)
-            update(q, dx)
-            err = np.linalg.norm(dx.reshape(M, R, 6), axis=-1)
-            if counter is None:
-                counter, err_min = np.zeros_like(err), err.copy()
-            else:
-                improved = err < err_min
-                err_min = np.where(improved, err, err_min)
-                counter = np.where(improved, 0.0, counter + 1)
-                remaining &= (counter <= _IK_PATIENCE).all(axis=1)
-            q = q + c.lr * dq
-        _, dx = step(q)
-        update(q, dx)
-        return solutions
+        init = torch.as_tensor(configs, dtype=c.dtype)
+        solver = self._solvers.get(len(configs))
+        if solver is None:
+            solver = self._solvers[len(configs)] = pk.PseudoInverseIK(
+                self.chain, pos_tolerance=c.pos_tolerance, rot_tolerance=c.rot_tolerance,
+                retry_configs=init,
+                max_iterations=c.max_iterations, lr=c.lr, early_stopping_any_converged=True,
+                early_stopping_no_improvement="all",
+                # Limits are met by 2 pi wrapping in wrap_near (every joint spans >= 2 pi);
+                # pk's clamp-and-refine pass would cost 10 more iterations per solve.
+                enforce_joint_limits=False)
+        solver.initial_config, solver.max_iterations = init, iterations
+        with torch.no_grad():
+            sol = solver.solve(pk.Transform3d(matrix=torch.as_tensor(targets, dtype=c.dtype)))
+        return sol.solutions.numpy()
 
     def _polish(self, qs: np.ndarray, target: np.ndarray) -> np.ndarray:
         """A few undamped Newton steps: pk stops as soon as the error is under the acceptance
