@@ -202,12 +202,14 @@ def test_dataset_clean_and_noisy_share_scenes_and_record_the_true_pose(tmp_path)
         assert (d_noisy == 0).mean() > 0.002 and (d_clean == 0).mean() < (d_noisy == 0).mean()
 
 
-def _name_instruction_ious(predictor, look: str) -> list[float]:
-    """Mask IoU of the shipped model for a name instruction per referable object."""
+def _name_instruction_ious(predictor, look: str, fillers=()) -> list[float]:
+    """Mask IoU of the shipped model for a name instruction per referable object, with
+    ``fillers`` (meaningless words) inserted if given."""
     from scenes import render_scenes
 
     from crog_ros.data.expressions import generate_expression
     from crog_ros.data.phrasing import IMPERATIVE  # as the shipped model was trained
+    from crog_ros.data.phrasing_heldout import with_fillers
     from crog_ros.metrics import mask_iou
 
     seeds = range(NAME_SCENES)
@@ -218,7 +220,8 @@ def _name_instruction_ious(predictor, look: str) -> list[float]:
         for node in graph.referable:
             expr = generate_expression(graph, node.uid, "name", rng, IMPERATIVE)
             if expr is not None:
-                ious.append(mask_iou(predictor.predict(rgb, expr.text).mask,
+                text = with_fillers(expr.text, rng, fillers) if fillers else expr.text
+                ious.append(mask_iou(predictor.predict(rgb, text).mask,
                                      seg == expr.target_uid))
     assert len(ious) >= 10
     return ious
@@ -249,6 +252,20 @@ def test_shipped_model_masks_on_sensor_images_stay_close_to_clean(shipped, clean
 def test_masks_under_varied_light_and_table_stay_close_to_clean(shipped, clean_ious):
     clean, varied = np.mean(clean_ious), np.mean(_name_instruction_ious(shipped, "full"))
     assert varied >= clean - 0.1, (clean, varied)
+
+
+@pytest.mark.xfail(strict=True, reason="the shipped model (format 1) has no trained unknown token: "
+                   "fillers reach untrained embedding rows, 0.853 -> 0.653 mean IoU here; a "
+                   "model trained by the one-command recipe must pass this (then drop the marker)")
+def test_meaningless_words_do_not_move_the_mask(shipped, clean_ious):
+    """Held-out fillers ("um", "basically", a name for the robot) go through the trained
+    unknown token: mean IoU moves by less than 2 points (the test split's figure is in the
+    model card, `crog evaluate --phrasing filler`)."""
+    from crog_ros.data.phrasing_heldout import load_heldout
+
+    filled = _name_instruction_ious(shipped, "clean", load_heldout().fillers)
+    assert abs(np.mean(filled) - np.mean(clean_ious)) < 0.02, (np.mean(clean_ious),
+                                                                np.mean(filled))
 
 
 NAME_SCENES = 3
