@@ -54,6 +54,16 @@ class BackendError(ValueError):
     """A backend that cannot run as asked (unknown, not installed, wrong exported file)."""
 
 
+def add_backend_arguments(p) -> None:
+    """``--backend`` and ``--exported`` of `crog predict` / `crog evaluate`."""
+    p.add_argument("--backend", default=DEFAULT_BACKEND, choices=BACKENDS,
+                   help=f"runs the network's forward pass (default {DEFAULT_BACKEND}; "
+                        "model/backends.py)")
+    p.add_argument("--exported", default=None,
+                   help="ONNX file of the checkpoint for onnxruntime / openvino (default: the "
+                        "export cache, written on first use; `crog export --format onnx`)")
+
+
 def check_backend(name: str) -> str:
     if name not in BACKENDS:
         raise BackendError(f"unknown backend {name!r}: choose one of {', '.join(BACKENDS)}")

@@ -28,7 +28,7 @@ import torch
 from crog_ros.grasp_candidates import geometric_grasps
 from crog_ros.metrics import EVALUATORS, GroundingGraspMeter, resolve_angle_gate
 
-from .backends import BACKENDS, DEFAULT_BACKEND, load_network, set_torch_threads
+from .backends import add_backend_arguments, load_network, set_torch_threads
 from .predictor import decode_grasps_on_mask, postprocess
 from .transforms import CROGTrainDataset, normalize_batch, output_affine
 
@@ -245,12 +245,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "backend's own threads)")
     p.add_argument("--interop-threads", type=int, default=None,
                    help="torch.set_interop_threads (ONNX Runtime: inter-op threads)")
-    p.add_argument("--backend", default=DEFAULT_BACKEND, choices=BACKENDS,
-                   help=f"runs the network's forward pass (default {DEFAULT_BACKEND}; "
-                        "model/backends.py)")
-    p.add_argument("--exported", default=None,
-                   help="ONNX file of the checkpoint for onnxruntime / openvino (default: the "
-                        "export cache, written on first use; `crog export --format onnx`)")
+    add_backend_arguments(p)
     p.add_argument("--angle-gate", default=None, choices=("wrap", "crog"),
                    help="J@N angle gate of the project evaluator (default wrap; the official "
                         "evaluator has its own, crog)")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from .backends import BACKENDS, DEFAULT_BACKEND
+    from .backends import add_backend_arguments
 
     p = subparsers.add_parser("predict", help="predict mask and grasps for one image and text",
                               description=__doc__)
@@ -25,12 +25,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    "threads")
     p.add_argument("--interop-threads", type=int, default=None, help="torch inter-op threads")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--backend", default=DEFAULT_BACKEND, choices=BACKENDS,
-                   help=f"runs the network's forward pass (default {DEFAULT_BACKEND}; "
-                        "model/backends.py)")
-    p.add_argument("--exported", default=None,
-                   help="ONNX file of the checkpoint for onnxruntime / openvino (default: the "
-                        "export cache, written on first use; `crog export --format onnx`)")
+    add_backend_arguments(p)
     p.add_argument("--no-selector", action="store_true",
                    help="decode without the checkpoint's object selector (the network alone)")
     p.set_defaults(func=run)
