@@ -244,7 +244,7 @@ def test_an_object_lost_in_transport_is_dropped_with_the_place(kins, box_scene):
     task = plan_task(rows, depth, mask, cam, T_wc, kins, q_now, cfg)
     steps = task.plan.steps
     transfer = next(i for i, s in enumerate(steps) if s.name == "transfer")
-    before = sum(len(s.segment.times) for s in steps[:transfer] if s.segment is not None)
+    before = _setpoints_before(steps, transfer)
     io = _TakenMidway(robot, obj.body_id,
                       after_setpoints=before + len(steps[transfer].segment.times) // 3)
     record = ExecutionRecord()
@@ -307,10 +307,15 @@ def test_an_object_that_leaves_the_container_after_the_release_is_not_a_success(
     task = plan_task(rows, depth, mask, cam, T_wc, kins, q_now, cfg)
     steps = task.plan.steps
     retreat = max(i for i, s in enumerate(steps) if s.name == "retreat")
-    before = sum(len(s.segment.times) for s in steps[:retreat] if s.segment is not None)
+    before = _setpoints_before(steps, retreat)
     io = _TakenMidway(robot, obj.body_id, after_setpoints=before + 20)
     arm = task.plan.arm
     with pytest.raises(TaskError, match=rf"^place: object not seen in the {arm} container after "
                        r"the release \(0 cm\^2"):
         execute(task.plan, io, cfg, kins[arm], cfg.base_poses[arm])
     assert not _in_container(world, obj, arm, cfg)
+
+
+def _setpoints_before(steps, index: int) -> int:
+    """Setpoints the plan streams before its step ``index`` starts."""
+    return sum(len(s.segment.times) for s in steps[:index] if s.segment is not None)

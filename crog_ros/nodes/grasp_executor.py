@@ -261,19 +261,18 @@ class GraspExecutorNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _on_depth(self, msg):
+    def _store_depth(self, buffer, what: str, msg):
         try:
-            self._depth.add(stamp_to_sec(msg.header.stamp), depth_from_msg(msg))
-            self.inputs.ok("depth frame")
+            buffer.add(stamp_to_sec(msg.header.stamp), depth_from_msg(msg))
+            self.inputs.ok(what)
         except ImageError as err:
-            self.inputs.dropped("depth frame", err)
+            self.inputs.dropped(what, err)
+
+    def _on_depth(self, msg):
+        self._store_depth(self._depth, "depth frame", msg)
 
     def _on_place(self, msg):
-        try:
-            self._place.add(stamp_to_sec(msg.header.stamp), depth_from_msg(msg))
-            self.inputs.ok("place camera frame")
-        except ImageError as err:
-            self.inputs.dropped("place camera frame", err)
+        self._store_depth(self._place, "place camera frame", msg)
 
     def _on_place_info(self, msg):
         try:
