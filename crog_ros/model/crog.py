@@ -263,11 +263,15 @@ class MultiTaskProjector(nn.Module):
         params = self.txt(state)
         weight = params[:, :-1].reshape(b, 1, c, k, k)
         bias = params[:, -1:]
-        # one kernel per expression applied to its n feature groups: a plain convolution per
-        # sample (the n groups as its batch) is ~2x faster on CPU than one grouped convolution
-        x = x.reshape(b, n, c, h, w)
-        out = [F.conv2d(x[i], weight[i], bias[i], padding=k // 2) for i in range(b)]
-        return torch.cat(out, 1).transpose(0, 1)
+        # one 1-output 3x3 kernel per expression, shared by its n feature groups. As a
+        # convolution this is one small conv per sample (and a full-size zero-filled gradient
+        # per slice in backward); instead contract the channels for all k*k taps in one batched
+        # matmul, then add the k*k shifted tap maps: the same sum, ~5x cheaper on CPU
+        taps = weight.reshape(b, 1, c, k * k).transpose(2, 3)  # b, 1, k*k, c
+        z = torch.matmul(taps, x.reshape(b, n, c, h * w)).reshape(b * n, k * k, h, w)
+        z = F.pad(z, (k // 2,) * 4)
+        out = sum(z[:, i * k + j, i:i + h, j:j + w] for i in range(k) for j in range(k))
+        return out.reshape(b, n, h, w) + bias.reshape(b, 1, 1, 1)
 
 
 class CROG(nn.Module):

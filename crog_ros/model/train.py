@@ -224,7 +224,9 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             model, device_ids=[D.device.index] if D.device.type == "cuda" else None)
     groups = model.param_groups(rc.lr, rc.backbone_lr_mult)
     base_lrs = [g["lr"] for g in groups]
-    opt = torch.optim.Adam(groups, lr=rc.lr, weight_decay=rc.weight_decay)
+    # fused: one kernel over all parameters (the 49k-row token table makes the loop-over-
+    # tensors step a tenth of a CPU step)
+    opt = torch.optim.Adam(groups, lr=rc.lr, weight_decay=rc.weight_decay, fused=True)
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
     vocabulary = Vocabulary.from_tokens(train_ds.tokens)
     object_words = object_words_for(data)
