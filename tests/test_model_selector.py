@@ -215,7 +215,11 @@ def test_an_instruction_that_fits_several_objects_is_answered_as_ambiguous():
     """Fitted with "the bowl" copies whose weight is spread over every bowl, the selector
     stays undecided when only the category is named, and decided when a location word picks
     one: the ambiguity rule fires on the first and not on the second."""
-    from crog_ros.model.fit_selector import add_ambiguous, ambiguity_stats
+    from crog_ros.model.fit_selector import (
+        add_ambiguous,
+        ambiguity_stats,
+        calibrate_ambiguity_ratio,
+    )
 
     def with_classes(d):
         d["cand_class"] = np.where(d["valid"], 1, 255)
@@ -232,6 +236,14 @@ def test_an_instruction_that_fits_several_objects_is_answered_as_ambiguous():
     stats = ambiguity_stats(sel, val, ratio=0.5)
     assert stats["ambiguous"]["flagged_pct"] >= 80, stats
     assert stats["unique"]["flagged_pct"] <= 10, stats
+    # the fit's calibration: the most sensitive ratio within the false-alarm bound
+    ratio, sweep = calibrate_ambiguity_ratio(sel, val, 2.0, default=0.5)
+    unique = [row["unique"] for row in sweep]
+    assert unique == sorted(unique, reverse=True)  # a higher ratio never flags more
+    chosen = next(row for row in sweep if row["ratio"] == ratio)
+    assert chosen["unique"] <= 2.0 and chosen["ambiguous"] >= 50, sweep
+    assert all(row["unique"] > 2.0 for row in sweep if row["ratio"] < ratio)
+    assert ambiguity_stats(sel, val, ratio)["unique"]["flagged_pct"] == chosen["unique"]
     # through the decoding: "the bowl" with three bowls fits more than one
     cfg = get_preset("crog-tiny", input_size=160, detect_ambiguity=True)
     oa = output_affine(letterbox_affine(120, 160, cfg.model.input_size)[0], 4)

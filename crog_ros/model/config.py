@@ -129,6 +129,7 @@ class DecodeConfig:
     # it should; the fit switches ``detect_ambiguity`` on, and a selector fitted without them
     # (checkpoint format 1) would flag unique expressions too
     detect_ambiguity: bool = False
+    # set by the selector fit from val (recipe.ambiguity_false_alarm_pct)
     ambiguity_ratio: float = 0.5
 
 
@@ -155,6 +156,9 @@ class RecipeConfig:
     # last stage: fit the object selector on the frozen network (0 epochs = no selector)
     selector_epochs: int = 0
     selector_lr: float = 2e-3
+    # the selector fit sets decode.ambiguity_ratio to the most sensitive ratio that calls at
+    # most this % of the val split's unique expressions ambiguous (0 = keep the configured one)
+    ambiguity_false_alarm_pct: float = 5.0
 
 
 SECTIONS = {"model": ModelConfig, "loss": LossConfig, "decode": DecodeConfig,
@@ -187,6 +191,8 @@ class CROGConfig:
         for name in ("word_dropout", "word_insert"):
             if not 0.0 <= getattr(self.recipe, name) < 1.0:
                 raise ValueError(f"recipe.{name} must be in [0, 1)")
+        if not 0.0 <= self.recipe.ambiguity_false_alarm_pct < 100.0:
+            raise ValueError("recipe.ambiguity_false_alarm_pct must be in [0, 100)")
         if not 0.0 < self.decode.ambiguity_ratio <= 1.0:
             raise ValueError("decode.ambiguity_ratio must be in (0, 1]")
         if self.recipe.batch_size < 2:

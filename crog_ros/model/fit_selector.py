@@ -270,8 +270,14 @@ def fit_object_selector(net, cfg, data, version: str = "multiple", vocabulary=No
     history = fit(selector, splits["train"], splits["val"], epochs, lr, seed=seed,
                   progress=progress, word_insert=cfg.recipe.word_insert)
     stats = selection_stats(selector, splits["val"])
-    stats["ambiguity"] = ambiguity_stats(selector, val_ambiguous, cfg.decode.ambiguity_ratio)
+    ratio, sweep = cfg.decode.ambiguity_ratio, []
+    if cfg.recipe.ambiguity_false_alarm_pct > 0:
+        ratio, sweep = calibrate_ambiguity_ratio(selector, val_ambiguous,
+                                                 cfg.recipe.ambiguity_false_alarm_pct, ratio)
+    stats["ambiguity"] = {**ambiguity_stats(selector, val_ambiguous, ratio), "ratio": ratio,
+                          "sweep": sweep}
     info = {"epochs": epochs, "lr": lr, "seed": seed, "max_samples": max_samples,
+            "ambiguity_ratio": ratio,
             "train_labelled": int(len(_labelled(splits["train"]))),
             "train_ambiguous": int((splits["train"]["family"] == "ambiguous").sum()),
             "val": stats, "history": history}
@@ -290,10 +296,9 @@ def category_names(data) -> dict[int, str]:
             if name not in ("background", "unknown")}
 
 
-def ambiguity_stats(selector: ObjectSelector, data: dict, ratio: float) -> dict:
-    """How often the ambiguity rule (second weight >= ratio x best) fires on the ambiguous
-    val copies (should: high) and on the split's own unique expressions with >= 2
-    candidates (should not: low)."""
+def _second_to_best(selector: ObjectSelector, data: dict) -> dict[str, np.ndarray]:
+    """Second-best over best selector weight, for the ambiguous val copies and for the split's
+    own unique expressions, each where the network found >= 2 candidates."""
     fam = data["family"]
     multi = data["valid"].sum(1) >= 2
     out = {}
@@ -301,15 +306,41 @@ def ambiguity_stats(selector: ObjectSelector, data: dict, ratio: float) -> dict:
                       ("unique", (fam != "ambiguous") & multi)):
         idx = np.flatnonzero(sel)
         if not len(idx):
-            out[name] = None
             continue
         with torch.no_grad():
             w = _logits(selector, data, idx).softmax(1).numpy()
         top = np.sort(w, 1)[:, ::-1]
-        out[name] = {"expressions": int(len(idx)),
-                     "flagged_pct": round(100 * float((top[:, 1] >= ratio * top[:, 0]).mean()),
-                                          1)}
+        out[name] = top[:, 1] / np.maximum(top[:, 0], 1e-12)
     return out
+
+
+def ambiguity_stats(selector: ObjectSelector, data: dict, ratio: float) -> dict:
+    """How often the ambiguity rule (second weight >= ratio x best) fires on the ambiguous
+    val copies (should: high) and on the split's own unique expressions with >= 2
+    candidates (should not: low)."""
+    rel = _second_to_best(selector, data)
+    return {name: {"expressions": int(len(rel[name])),
+                   "flagged_pct": round(100 * float((rel[name] >= ratio).mean()), 1)}
+            if name in rel else None for name in ("ambiguous", "unique")}
+
+
+AMBIGUITY_RATIOS = tuple(round(0.3 + 0.05 * i, 2) for i in range(15))  # 0.3 ... 1.0
+
+
+def calibrate_ambiguity_ratio(selector: ObjectSelector, data: dict, max_false_alarm_pct: float,
+                              default: float) -> tuple[float, list[dict]]:
+    """The most sensitive ``decode.ambiguity_ratio`` of ``AMBIGUITY_RATIOS`` that flags at most
+    ``max_false_alarm_pct`` % of the val split's unique expressions (a false "ambiguous" stops
+    a pick that would have worked); returns (ratio, the sweep). ``default`` when the split has
+    no unique expression with two candidates to judge by, and 1.0 (only exact ties) when
+    every ratio flags too many."""
+    rel = _second_to_best(selector, data)
+    if "unique" not in rel:
+        return default, []
+    sweep = [{"ratio": r, **{name: round(100 * float((v >= r).mean()), 1)
+                             for name, v in rel.items()}} for r in AMBIGUITY_RATIOS]
+    fits = [row["ratio"] for row in sweep if row["unique"] <= max_false_alarm_pct]
+    return (fits[0] if fits else 1.0), sweep
 
 
 def run(args) -> int:
@@ -326,7 +357,8 @@ def run(args) -> int:
         net, cfg, args.data, args.version, vocabulary, args.epochs, args.lr, args.seed,
         args.max_samples, args.batch_size, args.cache_dir)
     cfg = cfg.replace(decode__object_selector=True,
-                     decode__detect_ambiguity=info["train_ambiguous"] > 0)
+                     decode__detect_ambiguity=info["train_ambiguous"] > 0,
+                     decode__ambiguity_ratio=info["ambiguity_ratio"])
     recipe = dict(raw.get("data_recipe") or {})
     recipe["selector"] = {"network": str(path),
                           **{k: v for k, v in info.items() if k not in ("val", "history")}}

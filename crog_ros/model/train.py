@@ -485,7 +485,8 @@ def _selector_stage(cfg: CROGConfig, out: Path, state: dict, recipe: dict, data,
     info["network_epoch"] = best.get("epoch")
     state.update(stage="done", selector={k: v for k, v in info.items() if k != "history"})
     final_cfg = cfg.replace(decode__object_selector=True,
-                     decode__detect_ambiguity=info["train_ambiguous"] > 0)
+                     decode__detect_ambiguity=info["train_ambiguous"] > 0,
+                     decode__ambiguity_ratio=info["ambiguity_ratio"])
     metrics = {**(best.get("metrics") or {}), "selector_val": info["val"],
                "selector_history": info["history"]}
     path = save_checkpoint(out / "model.pt", net, final_cfg, data_recipe=recipe,
