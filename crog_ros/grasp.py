@@ -243,11 +243,29 @@ def rasterise_rect(rect, shape) -> tuple[np.ndarray, np.ndarray]:
     return _sk_polygon(c[:, 1], c[:, 0], shape=(h, w))
 
 
+GAUSSIAN_TRUNCATE = 4.0  # skimage / scipy default: the kernel reaches int(4 sigma + 0.5) px
+
+
 def _gaussian(img: np.ndarray, sigma: float) -> np.ndarray:
+    """skimage's gaussian (mode "nearest") of a map that is zero outside a few rectangles,
+    filtered only over their bounding box plus the kernel radius: beyond that the result is
+    exactly zero, and inside it every pixel sees the same neighbourhood (the crop's own edge
+    rows are zero, as the image is there). Identical output, a fraction of the full-frame
+    cost (the maps are rebuilt for every training sample)."""
+    out = np.zeros(img.shape, np.float32)
     if sigma <= 0:
-        return img.astype(np.float32, copy=True)
-    out = _sk_gaussian(img.astype(np.float64), sigma=sigma, mode="nearest", preserve_range=True)
-    return out.astype(np.float32)
+        out[...] = img
+        return out
+    rows, cols = np.nonzero(np.any(img != 0, axis=1))[0], np.nonzero(np.any(img != 0, axis=0))[0]
+    if not rows.size:
+        return out
+    r = int(GAUSSIAN_TRUNCATE * sigma + 0.5) + 1
+    y0, y1 = max(rows[0] - r, 0), min(rows[-1] + r + 1, img.shape[0])
+    x0, x1 = max(cols[0] - r, 0), min(cols[-1] + r + 1, img.shape[1])
+    out[y0:y1, x0:x1] = _sk_gaussian(img[y0:y1, x0:x1].astype(np.float64), sigma=sigma,
+                                     mode="nearest", preserve_range=True,
+                                     truncate=GAUSSIAN_TRUNCATE)
+    return out
 
 
 def draw_grasp_maps(
@@ -286,15 +304,13 @@ def draw_grasp_maps(
             pos[rr, cc] = 1.0
             ang[rr, cc] = angles[i]
             wid[rr, cc] = widths[i]
-    ang64 = ang.astype(np.float64)
-    return {
-        "pos": pos,
-        "qua": _gaussian(pos, sigma),
-        "ang": ang,
-        "sin": np.sin(2.0 * ang64).astype(np.float32),
-        "cos": np.cos(2.0 * ang64).astype(np.float32),
-        "wid": _gaussian(wid, sigma),
-    }
+    # sin / cos only where the angle is not 0 (elsewhere they are 0 and 1): the same maps
+    turned = ang != 0
+    ang64 = ang[turned].astype(np.float64)
+    sin, cos = np.zeros((h, w), np.float32), np.ones((h, w), np.float32)
+    sin[turned], cos[turned] = np.sin(2.0 * ang64), np.cos(2.0 * ang64)
+    return {"pos": pos, "qua": _gaussian(pos, sigma), "ang": ang, "sin": sin, "cos": cos,
+            "wid": _gaussian(wid, sigma)}
 
 
 def decode_grasps(

@@ -186,6 +186,27 @@ def test_draw_maps_width_clip_overwrite_and_clipping():
     assert m150["wid"][50, 50] == pytest.approx(80 / 150)
 
 
+def test_draw_maps_equal_the_full_frame_filter_and_trig_at_any_place():
+    """The maps are filtered over the rectangles' neighbourhood only: the result must be the
+    full-frame skimage gaussian bit for bit, also for rectangles cut by the image border."""
+    from skimage.filters import gaussian
+
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        n = int(rng.integers(1, 5))
+        rects = np.column_stack([rng.uniform(-30, 350, n), rng.uniform(-30, 270, n),
+                                 rng.uniform(5, 120, n), rng.uniform(5, 30, n),
+                                 rng.uniform(-1.6, 1.6, n)])
+        m, raw = draw_grasp_maps(rects, (240, 320)), draw_grasp_maps(rects, (240, 320), sigma=0)
+        for key, src in (("qua", raw["pos"]), ("wid", raw["wid"])):
+            full = gaussian(src.astype(np.float64), sigma=3.0, mode="nearest",
+                            preserve_range=True).astype(np.float32)
+            assert np.array_equal(m[key], full), key
+        ang = m["ang"].astype(np.float64)
+        assert np.array_equal(m["sin"], np.sin(2 * ang).astype(np.float32))
+        assert np.array_equal(m["cos"], np.cos(2 * ang).astype(np.float32))
+
+
 def test_draw_maps_empty():
     m = draw_grasp_maps(np.zeros((0, 5)), (10, 12))
     assert m["pos"].sum() == 0 and m["qua"].sum() == 0 and np.all(m["cos"] == 1.0)
