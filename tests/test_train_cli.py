@@ -78,6 +78,17 @@ def test_evaluate_json_and_markdown(trained, capsys):
     assert res["samples"] == 4 and set(res["per_family"]) == {"name", "attribute"}
     assert res_path.with_suffix(".md").read_text().count("|") > 20
     assert len(list((tmp / "results").glob("*.png"))) == 2
+    # --update-checkpoint adds the figures and keeps everything else the checkpoint records
+    import shutil
+
+    shutil.copyfile(tmp / "exported.pt", tmp / "updated.pt")
+    assert main(["evaluate", "--checkpoint", str(tmp / "updated.pt"), "--data", str(data),
+                 "--split", "test", "--update-checkpoint"]) == 0
+    before, after = load_checkpoint(tmp / "exported.pt"), load_checkpoint(tmp / "updated.pt")
+    assert after["metrics"]["test"]["samples"] == 4
+    assert before["vocabulary"] and before["data_recipe"]
+    for key in ("train_state", "vocabulary", "object_words", "data_recipe", "epoch"):
+        assert after.get(key) == before.get(key), key
 
 
 def test_predict_cli(trained, capsys):
@@ -149,6 +160,40 @@ def test_fit_selector_explains_what_it_cannot_fit(trained, capsys):
     assert main(args + ["--checkpoint", str(tmp / "prior.pt")]) == 2
     assert "nothing to fit the selector on" in capsys.readouterr().err
     assert not (tmp / "sel.pt").exists()
+
+
+def test_calibrate_only_sets_the_ambiguity_ratio_and_keeps_the_rest(trained, capsys):
+    from crog_ros.model.checkpoint import save_checkpoint
+    from crog_ros.model.crog import CROG
+    from crog_ros.model.presets import get_preset
+    from crog_ros.model.selector import ObjectSelector
+
+    tmp, data, _ = trained
+    torch.manual_seed(0)
+    cfg = get_preset("crog-tiny", aux_weight=0.5, category_classes=3, proj_skip=(8, 4),
+                     category_prior=True, spatial_prior=True)
+    m = cfg.model
+    selector = ObjectSelector(m.vocab_size, m.selector_embed, m.selector_hidden)
+    args = ["fit-selector", "--data", str(data), "--calibrate-only", "--false-alarm-pct", "3"]
+    # a selector fitted without ambiguous examples: nothing to calibrate, nothing written
+    save_checkpoint(tmp / "plain.pt", CROG(cfg), cfg, selector=selector)
+    capsys.readouterr()
+    assert main(args + ["--checkpoint", str(tmp / "plain.pt"), "--out",
+                        str(tmp / "cal0.pt")]) == 2
+    assert "nothing to calibrate" in capsys.readouterr().err and not (tmp / "cal0.pt").exists()
+    amb = cfg.replace(decode__detect_ambiguity=True, decode__ambiguity_ratio=0.5)
+    save_checkpoint(tmp / "amb.pt", CROG(amb), amb, selector=selector, vocabulary=[320, 1125],
+                    object_words=["box"], metrics={"val": {"miou": 1.0}})
+    assert main(args + ["--checkpoint", str(tmp / "amb.pt"), "--out", str(tmp / "cal.pt")]) == 0
+    before, after = load_checkpoint(tmp / "amb.pt"), load_checkpoint(tmp / "cal.pt")
+    assert after["config_obj"].recipe.ambiguity_false_alarm_pct == 3
+    assert "sweep" in after["metrics"]["selector_val"]["ambiguity"]
+    assert after["metrics"]["val"] == {"miou": 1.0}
+    assert after["vocabulary"] == [320, 1125] and after["object_words"] == ["box"]
+    for key in before["state_dict"]:
+        assert torch.equal(before["state_dict"][key], after["state_dict"][key]), key
+    for key in before["selector_state"]:
+        assert torch.equal(before["selector_state"][key], after["selector_state"][key]), key
 
 
 def test_train_names_the_sections_of_a_bad_override(trained, capsys):

@@ -95,6 +95,23 @@ def save_checkpoint(path, model: torch.nn.Module, cfg: CROGConfig, *, data_recip
     return path
 
 
+def update_checkpoint(path, *, metrics: dict | None = None, cfg: CROGConfig | None = None
+                      ) -> Path:
+    """Rewrite the checkpoint at ``path`` with new ``metrics`` and/or ``cfg``, keeping
+    everything else it records (weights, selector, vocabulary, object words, train state,
+    data recipe) as it is; atomic like save_checkpoint."""
+    ckpt = {k: v for k, v in load_checkpoint(path).items() if k != "config_obj"}
+    if metrics is not None:
+        ckpt["metrics"] = metrics
+    if cfg is not None:
+        ckpt["config"] = cfg.validate().to_dict()
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save(ckpt, tmp)
+    os.replace(tmp, path)
+    return path
+
+
 def _sniff(path: Path) -> str:
     with open(path, "rb") as fh:
         head = fh.read(16)

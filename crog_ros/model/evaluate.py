@@ -284,8 +284,8 @@ def run(args) -> int:
     from .checkpoint import (
         load_checkpoint,
         model_from_checkpoint,
-        save_checkpoint,
         selector_from_checkpoint,
+        update_checkpoint,
         vocabulary_from_checkpoint,
     )
     from .datasets import open_split
@@ -369,9 +369,7 @@ def run(args) -> int:
         # the model's own numbers under the split's name, the other rows next to them
         metrics[args.split + _variant(args).lstrip()] = {
             k: v for k, v in res.items() if k != "checkpoint"}
-        save_checkpoint(path, model, cfg, data_recipe=raw.get("data_recipe"), metrics=metrics,
-                        epoch=raw.get("epoch"), half=raw.get("state_dtype") == "float16",
-                        selector=selector_from_checkpoint(raw), vocabulary=raw.get("vocabulary"))
+        update_checkpoint(path, metrics=metrics)
     return 0
 
 

@@ -11,12 +11,15 @@ its recipe (``recipe.selector_epochs``); this command refits the selector of a t
 
     crog fit-selector --checkpoint runs/crog_cpu/network.pt --data data/synth \\
         --out runs/crog_cpu/refit.pt
+    crog fit-selector --calibrate-only --false-alarm-pct 2 --data data/synth \\
+        --out models/fewer_false_alarms.pt     # the shipped selector, a stricter ratio
 """
 from __future__ import annotations
 
 import argparse
 import json
 import logging
+import shutil
 import time
 from pathlib import Path
 
@@ -241,6 +244,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=16, help="network forward batch")
     p.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
     p.add_argument("--cache-dir", default=None)
+    p.add_argument("--false-alarm-pct", type=float, default=None,
+                   help="recipe.ambiguity_false_alarm_pct: decode.ambiguity_ratio is set so that "
+                   "at most this %% of the val split's unique expressions are called ambiguous")
+    p.add_argument("--calibrate-only", action="store_true",
+                   help="keep the checkpoint's selector; only recalibrate "
+                   "decode.ambiguity_ratio on val and write the checkpoint to --out")
     p.set_defaults(func=run)
     return p
 
@@ -270,12 +279,7 @@ def fit_object_selector(net, cfg, data, version: str = "multiple", vocabulary=No
     history = fit(selector, splits["train"], splits["val"], epochs, lr, seed=seed,
                   progress=progress, word_insert=cfg.recipe.word_insert)
     stats = selection_stats(selector, splits["val"])
-    ratio, sweep = cfg.decode.ambiguity_ratio, []
-    if cfg.recipe.ambiguity_false_alarm_pct > 0:
-        ratio, sweep = calibrate_ambiguity_ratio(selector, val_ambiguous,
-                                                 cfg.recipe.ambiguity_false_alarm_pct, ratio)
-    stats["ambiguity"] = {**ambiguity_stats(selector, val_ambiguous, ratio), "ratio": ratio,
-                          "sweep": sweep}
+    ratio, stats["ambiguity"] = ambiguity_fit(selector, val_ambiguous, cfg)
     info = {"epochs": epochs, "lr": lr, "seed": seed, "max_samples": max_samples,
             "ambiguity_ratio": ratio,
             "train_labelled": int(len(_labelled(splits["train"]))),
@@ -343,6 +347,43 @@ def calibrate_ambiguity_ratio(selector: ObjectSelector, data: dict, max_false_al
     return (fits[0] if fits else 1.0), sweep
 
 
+def ambiguity_fit(selector: ObjectSelector, val_ambiguous: dict, cfg) -> tuple[float, dict]:
+    """decode.ambiguity_ratio for ``selector`` (calibrated on the val split with its ambiguous
+    copies when recipe.ambiguity_false_alarm_pct > 0, else the configured one) and its stats."""
+    ratio, sweep = cfg.decode.ambiguity_ratio, []
+    if cfg.recipe.ambiguity_false_alarm_pct > 0:
+        ratio, sweep = calibrate_ambiguity_ratio(selector, val_ambiguous,
+                                                 cfg.recipe.ambiguity_false_alarm_pct, ratio)
+    return ratio, {**ambiguity_stats(selector, val_ambiguous, ratio), "ratio": ratio,
+                   "sweep": sweep}
+
+
+def calibrate_only(args, path: Path, net, cfg, raw: dict, vocabulary) -> dict:
+    """Keep the checkpoint's selector; set decode.ambiguity_ratio from the val split
+    (``--calibrate-only``) and write the checkpoint, otherwise unchanged, to ``args.out``."""
+    from .checkpoint import selector_from_checkpoint, update_checkpoint
+    from .datasets import open_split
+
+    selector = selector_from_checkpoint(raw)
+    if selector is None or not cfg.decode.detect_ambiguity:
+        raise ValueError(f"{path}: no object selector fitted with ambiguous examples "
+                         "(decode.detect_ambiguity is off): there is nothing to calibrate; "
+                         "refit it without --calibrate-only")
+    if cfg.recipe.ambiguity_false_alarm_pct <= 0:
+        raise ValueError("--calibrate-only needs a false-alarm bound > 0 (--false-alarm-pct)")
+    ds = open_split(args.data, "val", args.version, cfg, keep_eval=True,
+                    max_samples=args.max_samples, cache_dir=args.cache_dir)
+    val = add_ambiguous(collect(net, ds, args.batch_size, True, vocabulary),
+                        category_names(args.data), cfg.model.word_len, vocabulary)
+    ratio, stats = ambiguity_fit(selector, val, cfg)
+    metrics = dict(raw.get("metrics") or {})
+    metrics["selector_val"] = {**(metrics.get("selector_val") or {}), "ambiguity": stats}
+    if Path(args.out).resolve() != path.resolve():
+        shutil.copyfile(path, args.out)
+    update_checkpoint(args.out, metrics=metrics, cfg=cfg.replace(decode__ambiguity_ratio=ratio))
+    return stats
+
+
 def run(args) -> int:
     from .checkpoint import model_from_checkpoint, save_checkpoint, vocabulary_from_checkpoint
     from .predictor import default_checkpoint_path
@@ -353,6 +394,13 @@ def run(args) -> int:
     path = Path(args.checkpoint) if args.checkpoint else default_checkpoint_path()
     net, cfg, raw = model_from_checkpoint(path)
     vocabulary = vocabulary_from_checkpoint(raw)
+    if args.false_alarm_pct is not None:
+        cfg = cfg.replace(recipe__ambiguity_false_alarm_pct=args.false_alarm_pct)
+    if args.calibrate_only:
+        stats = calibrate_only(args, path, net, cfg, raw, vocabulary)
+        print(json.dumps({"out": args.out, "ambiguity": stats,
+                          "seconds": round(time.time() - t0, 1)}, indent=2))
+        return 0
     selector, info = fit_object_selector(
         net, cfg, args.data, args.version, vocabulary, args.epochs, args.lr, args.seed,
         args.max_samples, args.batch_size, args.cache_dir)

@@ -14,7 +14,7 @@ checkpoint (network + object selector + training vocabulary):
 2. **selector** (``selector_epochs`` > 0): the object selector fitted on the frozen best network
    (fit_selector.py), written with it to ``model.pt``.
 
-``recipe.time_budget_min`` (crog-cpu: 110): after every epoch the remaining budget is compared
+``recipe.time_budget_min`` (crog-cpu: 92): after every epoch the remaining budget is compared
 with the measured epoch time; when the planned epochs do not fit, the epoch count shrinks and the
 milestones scale with it, so the LR decay still happens. ``--resume`` continues an interrupted run
 where it stopped (mid-recipe: the optimizer state, the per-epoch data order and the stage carry
