@@ -46,12 +46,10 @@ lint: setup
 	$(PY) -m ruff check crog_ros tests bench tools
 
 test: setup lint
-	$(PY) -m pytest tests -q
+	$(PY) -m pytest tests -q --durations=15
 
-# --clean --phrasing plain: the shipped model was trained on the tidy world and plain commands;
-# the less tidy world and everyday phrasing wait for the model trained on them (models/README.md).
 demo: setup
-	$(VENV)/bin/table_cleaning --clean --phrasing plain --report docs/demo
+	$(VENV)/bin/table_cleaning --report docs/demo
 
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done

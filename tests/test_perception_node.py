@@ -19,7 +19,7 @@ from std_msgs.msg import Header, String
 from crog_msgs.msg import ReferringGrasp, TaskStatus
 from crog_ros import models_dir
 from crog_ros.data.expressions import generate_expression
-from crog_ros.data.phrasing import IMPERATIVE  # as the shipped model was trained
+from crog_ros.data.phrasing import TRAINING  # as the shipped model was trained
 from crog_ros.metrics import mask_iou
 from crog_ros.nodes.common import EVENT_QOS, RELIABLE_QOS
 from crog_ros.nodes.convert import camera_info_msg, image_msg
@@ -130,7 +130,7 @@ def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
     rng = np.random.default_rng(0)
     ious, on_target = [], []
     for rgb, depth, cam, seg, graph in render_scenes([101, 102, 103]):
-        expr = generate_expression(graph, family="name", rng=rng, carriers=IMPERATIVE)
+        expr = generate_expression(graph, family="name", rng=rng, carriers=TRAINING)
         header = c.camera.publish(rgb=rgb, depth=depth, camera=cam)
         n_grasps, n_masks = len(c.grasps), len(c.masks)
         mine, final = ask(c, expr.text)
@@ -225,7 +225,7 @@ def test_ground_service_answers_like_the_topic_and_publishes_nothing(perception)
     c = perception
     rgb, depth, cam, _, graph = render_scenes([105])[0]
     expr = generate_expression(graph, family="name", rng=np.random.default_rng(5),
-                               carriers=IMPERATIVE)
+                               carriers=TRAINING)
     header = c.camera.publish(rgb=rgb, depth=depth, camera=cam)
     n_grasps, n_masks, n_status = len(c.grasps), len(c.masks), len(c.status)
     res = c.call(Ground, "/crog/ground", Ground.Request(instruction=expr.text), timeout=60)
