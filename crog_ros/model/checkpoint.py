@@ -87,6 +87,11 @@ def save_checkpoint(path, model: torch.nn.Module, cfg: CROGConfig, *, data_recip
         ckpt["optimizer"] = optimizer.state_dict()
     if train_state is not None:
         ckpt["train_state"] = train_state
+    return _save_atomically(ckpt, path)
+
+
+def _save_atomically(ckpt: dict, path) -> Path:
+    """torch.save to a tmp file next to ``path``, then rename: a reader never sees half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
@@ -105,11 +110,7 @@ def update_checkpoint(path, *, metrics: dict | None = None, cfg: CROGConfig | No
         ckpt["metrics"] = metrics
     if cfg is not None:
         ckpt["config"] = cfg.validate().to_dict()
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save(ckpt, tmp)
-    os.replace(tmp, path)
-    return path
+    return _save_atomically(ckpt, path)
 
 
 def _sniff(path: Path) -> str:
