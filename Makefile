@@ -16,7 +16,7 @@ export PYTHONUNBUFFERED := 1
 
 .PHONY: setup test demo bench ablations lint clean
 
-setup: $(VENV)/.ament-stamp
+setup: $(VENV)/.export-stamp
 
 $(VENV)/.torch-stamp:
 	$(PYTHON) -m venv $(VENV)
@@ -40,6 +40,12 @@ $(VENV)/.msgs-stamp: $(VENV)/.deps-stamp $(MSG_SOURCES)
 
 $(VENV)/.ament-stamp: $(VENV)/.msgs-stamp setup.py tools/register_ament.py
 	$(PY) tools/register_ament.py
+	touch $@
+
+# The default backend (openvino) reads the shipped model's ONNX export from the export cache:
+# made once here, so the first start of perception does not spend ~30 s on it.
+$(VENV)/.export-stamp: $(VENV)/.ament-stamp models/crog_cpu_default.pt
+	$(VENV)/bin/crog export --format onnx --checkpoint models/crog_cpu_default.pt > /dev/null
 	touch $@
 
 lint: setup

@@ -47,11 +47,14 @@ setup(
         "ros-jazzy-common-interfaces==5.3.6",
         "ros-jazzy-rmw-fastrtps-cpp==8.4.3",
         "ros-jazzy-ament-index-python",
+        # the default inference backend (model/backends.py) and the ONNX export it reads
+        "openvino==2026.5.0",
+        "onnx==1.23.2",
     ],
     # colcon: tests/test_colcon_build.py runs the README's full-install build
-    # fast: the onnxruntime / openvino inference backends and `crog export` (model/backends.py)
+    # fast: the onnxruntime inference backend (model/backends.py); openvino is a core dependency
     extras_require={"test": ["pytest", "ruff", "colcon-common-extensions==0.3.0"],
-                    "fast": ["onnxruntime==1.32.0", "openvino==2026.5.0", "onnx==1.23.2"]},
+                    "fast": ["onnxruntime==1.32.0"]},
     zip_safe=True,
     maintainer="crog_ros developers",
     maintainer_email="crog-ros@example.org",

@@ -170,7 +170,7 @@ def main(argv=None) -> int:
         res["backends"] = bench_backends(args.backends or available_backends(), args.iters,
                                          args.checkpoint)
     cpu = get_preset("crog-cpu")
-    res["train"]["crog-cpu"] = bench_train("crog-cpu", args.train_batch or cpu.batch_size,
+    res["train"]["crog-cpu"] = bench_train("crog-cpu", args.train_batch or cpu.recipe.batch_size,
                                            args.train_steps)
     res["peak_rss_mb"] = round(peak_rss_mb(), 1)
     res["machine"]["load_avg_end"] = round(os.getloadavg()[0], 2)

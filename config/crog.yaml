@@ -24,7 +24,7 @@ arm:
 perception:
   ros__parameters:
     checkpoint: ''
-    backend: torch
+    backend: openvino
     exported_model: ''
     device: cpu
     num_threads: 2

@@ -175,3 +175,21 @@ def test_evaluate_gives_torch_figures_with_every_backend(tiny, capsys):
     for name in EXPORTED:
         for key in ("miou", "j_at_1", "j_at_any"):
             assert res[name][key] == pytest.approx(res["torch"][key], abs=1e-6), (name, key)
+
+
+def test_torch_thread_counts_are_set_and_a_second_interop_size_is_refused():
+    """The perception node's num_threads / interop_threads parameters; in a fresh process,
+    since the inter-op pool is sized once per process."""
+    import subprocess
+    import sys
+
+    code = ("import torch; from crog_ros.model.backends import set_torch_threads, BackendError\n"
+            "set_torch_threads(1, 1)\n"
+            "assert (torch.get_num_threads(), torch.get_num_interop_threads()) == (1, 1)\n"
+            "set_torch_threads(None, 1)  # the same size again is fine\n"
+            "try:\n    set_torch_threads(None, 2)\nexcept BackendError as e:\n"
+            "    print('refused:', e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "refused: torch inter-op threads are already 1" in out.stdout

@@ -21,6 +21,7 @@ from crog_ros import models_dir
 from crog_ros.data.expressions import generate_expression
 from crog_ros.data.phrasing import TRAINING  # as the shipped model was trained
 from crog_ros.metrics import mask_iou
+from crog_ros.model.backends import DEFAULT_BACKEND
 from crog_ros.nodes.common import EVENT_QOS, RELIABLE_QOS
 from crog_ros.nodes.convert import camera_info_msg, image_msg
 
@@ -174,7 +175,7 @@ def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
         assert 0.5 * total <= sum(stages.values()) <= total + 0.01, (stages, total)
         assert float(v["answered_monotonic"]) - float(v["received_monotonic"]) == \
             pytest.approx(total / 1e3, abs=1e-5)
-        assert {"after_mask_ms", "after_status_ms"} <= set(v) and v["backend"] == "torch"
+        assert {"after_mask_ms", "after_status_ms"} <= set(v) and v["backend"] == DEFAULT_BACKEND
 
 
 def test_over_long_or_objectless_instruction_is_refused_with_a_reason(perception):

@@ -69,7 +69,7 @@ def test_evaluate_json_and_markdown(trained, capsys):
     tmp, data, out = trained
     res_path = tmp / "results.json"
     rc = main(["evaluate", "--checkpoint", str(out / "best.pt"), "--data", str(data),
-               "--split", "test", "--out", str(res_path), "--show", "2"])
+               "--split", "test", "--out", str(res_path), "--show", "2", "--backend", "torch"])
     assert rc == 0
     res = json.loads(res_path.read_text())
     for key in ("miou", "precision", "j_at_1", "j_at_any", "per_family", "samples"):
@@ -83,7 +83,7 @@ def test_evaluate_json_and_markdown(trained, capsys):
 
     shutil.copyfile(tmp / "exported.pt", tmp / "updated.pt")
     assert main(["evaluate", "--checkpoint", str(tmp / "updated.pt"), "--data", str(data),
-                 "--split", "test", "--update-checkpoint"]) == 0
+                 "--split", "test", "--update-checkpoint", "--backend", "torch"]) == 0
     before, after = load_checkpoint(tmp / "exported.pt"), load_checkpoint(tmp / "updated.pt")
     assert after["metrics"]["test"]["samples"] == 4
     assert before["vocabulary"] and before["data_recipe"]

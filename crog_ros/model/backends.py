@@ -42,8 +42,10 @@ log = logging.getLogger(__name__)
 
 BACKENDS = ("torch", "onnxruntime", "openvino")
 # The backend the node, `crog predict` and `crog evaluate` use unless told otherwise: the one
-# place to change it (after bench/bench_perception.py on a quiet machine, see models/README.md).
-DEFAULT_BACKEND = "torch"
+# place to change it. OpenVINO: the fastest in bench/bench_model.py and bench_perception.py
+# while it matches torch (README, Inference backends); its package and onnx (the export it
+# reads) are core dependencies for that reason.
+DEFAULT_BACKEND = "openvino"
 _PACKAGE = {"onnxruntime": "onnxruntime", "openvino": "openvino"}
 EXPORT_VERSION = 1  # layout of the exported graph (inputs, outputs, metadata keys)
 INPUTS = ("image", "tokens")
@@ -93,7 +95,7 @@ def set_torch_threads(num_threads: int | None = None, interop_threads: int | Non
         torch.set_num_threads(int(num_threads))
     if interop_threads and torch.get_num_interop_threads() != int(interop_threads):
         try:
-            torch.set_interop_threads(int(interop_threads))
+            torch.set_num_interop_threads(int(interop_threads))
         except RuntimeError as err:
             raise BackendError(f"torch inter-op threads are already "
                                f"{torch.get_num_interop_threads()} in this process and cannot "

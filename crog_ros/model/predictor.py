@@ -48,7 +48,7 @@ import torch
 from crog_ros import grasp as G
 from crog_ros.timing import StageTimer, stage
 
-from .backends import DEFAULT_BACKEND, Network, TorchNetwork, set_torch_threads
+from .backends import Network, TorchNetwork, set_torch_threads
 from .config import CROGConfig
 from .selector import ObjectSelector, select_object
 from .tokenizer import TruncationWarning, tokenize_with_flags
@@ -245,9 +245,11 @@ class Predictor:
     @classmethod
     def load(cls, path=None, device="cpu", num_threads: int | None = None,
              single_object: bool = True, use_selector: bool = True,
-             backend: str = DEFAULT_BACKEND, exported=None,
+             backend: str = "torch", exported=None,
              interop_threads: int | None = None) -> Predictor:
-        """``backend`` runs the forward pass (model/backends.py); ``exported``: its ONNX file
+        """``backend`` runs the forward pass (model/backends.py). This API defaults to eager
+        torch (any checkpoint, nothing exported); the node, `crog predict` and `crog evaluate`
+        default to ``DEFAULT_BACKEND``. ``exported``: its ONNX file
         for onnxruntime / openvino (None = the export cache, exported on first use).
         ``num_threads`` / ``interop_threads``: torch's intra-/inter-op threads, and the
         backend's own (ONNX Runtime intra/inter, OpenVINO inference threads)."""
