@@ -7,7 +7,7 @@ import pytest
 from depth_scenes import CAMERA, T_WORLD_CAM, box_at, scene_depth
 
 from crog_ros.grasp_candidates import geometric_grasps
-from crog_ros.robot.grasp_check import HeightMap, check_grasp
+from crog_ros.robot.grasp_check import GraspCheckConfig, HeightMap, check_grasp
 from crog_ros.robot.grasp_pose import GraspPose3D, GripperGeometry
 
 GRIP = GripperGeometry()
@@ -107,3 +107,22 @@ def test_geometric_grasps_scale_with_the_image():
     assert len(geometric_grasps(np.zeros((48, 64), bool))) == 0
     with pytest.raises(ValueError, match="2-D"):
         geometric_grasps(np.zeros(10, bool))
+
+
+def test_pads_off_the_middle_of_the_target_slide_along_their_width_onto_it():
+    """A can held by a chord near its rim turns in the pads and slides out on the way; the
+    check moves the grasp onto the middle of the target's stretch along the pads' width."""
+    box = [box_at(-0.1, 0.0, size=(0.05, 0.06))]
+    r = check(box, 0, -0.1, 0.02)  # closing along x, 20 mm off the middle along y
+    assert r.ok and r.grasp.position[1] == pytest.approx(0.0, abs=0.003), r.grasp.position
+    cfg = GraspCheckConfig(max_side_recentre=0.0)
+    assert check(box, 0, -0.1, 0.02, config=cfg).grasp.position[1] == pytest.approx(0.02,
+                                                                                     abs=0.002)
+    # a long box: towards its middle, by at most max_side_recentre (30 mm)
+    long = check([box_at(-0.1, 0.0, size=(0.05, 0.20))], 0, -0.1, 0.09)
+    assert long.ok and long.grasp.position[1] == pytest.approx(0.06, abs=0.003)
+    # where the slid line is blocked by a neighbour, the line as given is kept
+    boxes = [box_at(-0.1, 0.0, size=(0.05, 0.06)),
+             box_at(-0.06, -0.01, size=(0.02, 0.02), z_top=0.09)]
+    kept = check(boxes, 0, -0.1, 0.02)
+    assert kept.ok and kept.grasp.position[1] == pytest.approx(0.02, abs=0.003)

@@ -319,3 +319,15 @@ def test_an_object_that_leaves_the_container_after_the_release_is_not_a_success(
 def _setpoints_before(steps, index: int) -> int:
     """Setpoints the plan streams before its step ``index`` starts."""
     return sum(len(s.segment.times) for s in steps[:index] if s.segment is not None)
+
+
+# Scene 1020 (cluttered, less tidy world): the mask's best antipodal rectangle on a standing
+# coke can lies off its axis; held by that chord the can turned in the pads and was lost on
+# the transfer (fingers at 2 mm). The 3D check slides the grasp onto the axis.
+def test_a_can_grasped_off_its_axis_is_held_through_it_and_reaches_the_container(kins):
+    from crog_ros.demo.sim_trial import pick_trial
+
+    record = pick_trial(1020, "cluttered", 6, target=20, kins=kins)
+    assert record["target"] == "soda_can_1"
+    assert record["outcome"] == "succeeded", record["reason"]
+    assert len(record["attempts"]) == 1 and record["placed"].endswith("mm high")

@@ -141,3 +141,22 @@ def test_build_fixed_and_tight_aabb(builder, catalog):
     assert abs(can.aabb[1][2] - 0.122) < 2e-3 and np.allclose(can.pose[:2], (0.2, 0.0), atol=5e-3)
     with pytest.raises(ValueError, match="apple_8"):
         builder.build_fixed([("apple_8", 0, 0, 0)])
+
+
+def test_decor_that_stands_out_of_the_body_collides_and_thin_decor_stays_visual(builder,
+                                                                                 catalog):
+    """The depth camera sees a pear's neck: the fingers must be able to hold it (a visual-only
+    neck was a phantom the pads closed through). Its 5 mm stalk and an apple's stem stay
+    visual."""
+    pear, apple = catalog.instance("pear_1"), catalog.instance("apple_1")
+    assert [d.size for d in pear.colliding_decor] == [(0.044, 0.044, 0.044)]
+    assert apple.colliding_decor == ()
+    scene = builder.build_fixed([("pear_1", 0.0, 0.0, 0.0), ("apple_1", 0.2, 0.0, 0.0)])
+    top = {}
+    for o in scene.objects:  # what a probe from above touches first
+        x, y = o.pose[:2]
+        hit = p.rayTest((x, y, 0.5), (x, y, 0.0), physicsClientId=builder.world.client)[0]
+        assert hit[0] == o.body_id
+        top[o.label] = hit[3][2]
+    assert top["pear_1"] == pytest.approx(0.033 + 0.030 + 0.022, abs=3e-3)  # the neck's top
+    assert top["apple_1"] == pytest.approx(0.070, abs=3e-3)  # the body's: no stem

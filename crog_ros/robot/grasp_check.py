@@ -12,8 +12,10 @@ target marked from its mask). `check_grasp` then asks, for one projected grasp:
   line across a mug's hollow or beside a box is rejected;
 * the contact span fits the stroke.
 
-An accepted grasp is re-centred on the middle of its contacts (the fingers close symmetrically)
-and scored; a rejected one carries its reason.
+Before the line is judged, the grasp slides along the pads' width onto the middle of the target's
+stretch there (a can is held through its axis, not by a chord near its rim). An accepted grasp is
+re-centred on the middle of its contacts (the fingers close symmetrically) and scored; a rejected
+one carries its reason.
 """
 from __future__ import annotations
 
@@ -44,6 +46,12 @@ class GraspCheckConfig:
     # The measured span (one cell of quantisation less) + this per side must fit the stroke [m]
     contact_margin: float = 0.002
     max_recentre: float = 0.012  # the grasp may move this far along its line onto the target [m]
+    # ... and this far along the pads' width, onto the middle of the target's stretch there
+    # (0: not at); within side_tolerance of the middle it stays; side_search: how far that
+    # stretch is followed each way [m]
+    max_side_recentre: float = 0.03
+    side_tolerance: float = 0.004
+    side_search: float = 0.08
     opening_step: float = 0.005  # narrower pre-grasp openings tried in these steps [m]
     min_opening: float = 0.02  # ... down to this [m]
     quality_weight: float = 0.5  # rank = w * network quality + (1 - w) * geometric score
@@ -203,19 +211,25 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
     land on something."""
     cfg = config or hmap.cfg
     axis = np.array([math.cos(pose.yaw), math.sin(pose.yaw)])
+    n = np.array([-axis[1], axis[0]])
     c0 = np.asarray(pose.position[:2], float)
     step = hmap.cell / 2
     # out to beyond the open fingers, so a target wider than the stroke is seen whole
     half = gripper.stroke / 2 + cfg.pad_thickness + cfg.footprint_margin + 0.04
     s = np.arange(-half, half + 1e-9, step)
     across = np.arange(-cfg.pad_width / 2, cfg.pad_width / 2 + 1e-9, step)
-    n = np.array([-axis[1], axis[0]])
-    pts = c0 + s[:, None, None] * axis + across[None, :, None] * n  # (S, A, 2)
-    h_all = hmap.height_at(pts).max(axis=1)  # where fingers land
-    h_seen = hmap.height_at(pts, seen_only=True).max(axis=1)  # where they touch: only seen
-    h_tgt = hmap.target_at(pts).max(axis=1)
-    if not hmap.has_mask:  # without a mask, whatever stands on the table under the jaws
-        h_tgt = np.where(h_seen > table_z + cfg.min_material, h_seen, -np.inf)
+
+    def closing_line(c):
+        """Heights under the jaws along the closing line through c: where fingers land, where
+        they touch (seen only), and the target's."""
+        pts = c + s[:, None, None] * axis + across[None, :, None] * n  # (S, A, 2)
+        h_seen = hmap.height_at(pts, seen_only=True).max(axis=1)
+        h_tgt = hmap.target_at(pts).max(axis=1)
+        if not hmap.has_mask:  # without a mask, whatever stands on the table under the jaws
+            h_tgt = np.where(h_seen > table_z + cfg.min_material, h_seen, -np.inf)
+        return hmap.height_at(pts).max(axis=1), h_seen, h_tgt
+
+    _, _, h_tgt = closing_line(c0)
     between = np.abs(s) <= gripper.stroke / 2
     tops = h_tgt[between & np.isfinite(h_tgt)]
     if tops.size == 0:
@@ -227,6 +241,24 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
         return GraspCheck(None, 0.0, f"target only {height * 1e3:.0f} mm above the table")
     tip = max(top - min(gripper.finger_depth, cfg.depth_share * height),
               table_z + gripper.table_clearance)
+    shift = _side_offset(hmap, c0, n, tip, cfg)
+    # the pads off the target's middle along their width: slide them onto it first, and keep
+    # the line as given when the slid one is blocked
+    lines = [c0 + shift * n, c0] if shift else [c0]
+    result = None
+    for c in lines:
+        r = _check_line(pose, c, axis, s, *closing_line(c), top, tip, hmap, gripper, cfg,
+                        opening)
+        if r.ok:
+            return r
+        result = result or r
+    return result
+
+
+def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, top, tip, hmap, gripper, cfg,
+                opening) -> GraspCheck:
+    """check_grasp's verdict on the closing line through ``c0`` (samples ``s`` along
+    ``axis``) at fingertip height ``tip``."""
     solid = h_seen > tip + cfg.min_material
     on_target = np.isfinite(h_tgt) & (h_tgt > tip + cfg.min_material)
     run = _central_run(on_target, s, hmap.cell * 3)
@@ -275,6 +307,25 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
     checked = replace(pose, position=position, opening_m=float(span), top_z=top,
                       pregrasp_opening=float(opening))
     return GraspCheck(checked, score, "", opening, float(span))
+
+
+def _side_offset(hmap: HeightMap, c0, n, tip: float, cfg: GraspCheckConfig) -> float:
+    """How far along the pads' width (``n``) the middle of the target's stretch through ``c0``
+    lies at the grasp depth, bounded by ``max_side_recentre``; 0 within ``side_tolerance`` and
+    where ``c0`` is not on the target. A can held by a chord near its rim (pads off its axis)
+    turns in the pads and slides out while it is carried; through its axis it is held by its
+    widest span."""
+    if cfg.max_side_recentre <= 0:
+        return 0.0
+    t = np.arange(-cfg.side_search, cfg.side_search + 1e-9, hmap.cell / 2)
+    on = hmap.target_at(c0 + t[:, None] * n) > tip + cfg.min_material
+    run = _central_run(on, t, hmap.cell * 3)
+    if run is None or not t[run[0]] <= 0 <= t[run[1]]:  # only along the part the pads are on
+        return 0.0
+    mid = 0.5 * float(t[run[0]] + t[run[1]])
+    if abs(mid) <= cfg.side_tolerance:
+        return 0.0
+    return float(np.clip(mid, -cfg.max_side_recentre, cfg.max_side_recentre))
 
 
 def _central_run(on: np.ndarray, s: np.ndarray, max_gap: float):

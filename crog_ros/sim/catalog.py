@@ -28,6 +28,8 @@ SHAPES = ("box", "cylinder", "sphere", "capsule")
 POSES = ("upright", "lying")
 MAX_GRASP_EXTENT = 0.075  # m: 85 mm stroke minus finger clearance
 MAX_HEIGHT = 0.20  # m
+DECOR_COLLIDES_OUT = 0.003  # m out of the body: a decor part that collides (Instance)
+DECOR_COLLIDES_MIN = 0.010  # m: ... when it is at least this thick
 
 
 @dataclass(frozen=True)
@@ -87,10 +89,36 @@ class Instance:
         return (x, z, y) if self.pose == "lying" else (x, y, z)
 
     @property
+    def colliding_decor(self) -> tuple[Shape, ...]:
+        """Decor parts that collide as well: those standing out of a primitive body by more
+        than ``DECOR_COLLIDES_OUT`` and at least ``DECOR_COLLIDES_MIN`` thick (a pear's neck,
+        a bottle's cap, a tissue). The depth camera sees them, so the grasp check plans on
+        them; visual-only they were phantoms the fingers closed through. Stems, labels and
+        prints stay visual."""
+        if isinstance(self.body, MeshBody):
+            return ()
+        lo, hi = _bounds(self.body)
+        return tuple(d for d in self.decor
+                     if min(d.size) >= DECOR_COLLIDES_MIN
+                     and max(np.max(_bounds(d)[1] - hi), np.max(lo - _bounds(d)[0]))
+                     > DECOR_COLLIDES_OUT)
+
+    @property
     def footprint_radius(self) -> float:
         """Radius of the circle that holds the rest-pose footprint (for placement)."""
         x, y, _ = self.rest_extents
         return 0.5 * math.hypot(x, y)
+
+
+def _bounds(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned bounds of a primitive in its instance's frame (a rotated part: its
+    bounding sphere)."""
+    size = np.asarray(shape.size, float)
+    half = np.full(3, size[0] / 2) if shape.shape == "sphere" else size / 2
+    if any(shape.euler):
+        half = np.full(3, float(np.linalg.norm(half)))
+    pos = np.asarray(shape.pos, float)
+    return pos - half, pos + half
 
 
 @dataclass(frozen=True)

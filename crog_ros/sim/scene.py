@@ -271,6 +271,18 @@ class SceneBuilder:
                                              collisionFramePosition=c.pos,
                                              collisionFrameOrientation=c.quat,
                                              physicsClientId=cid)
+            elif inst.colliding_decor:
+                solid = [body, *inst.colliding_decor]
+                geoms = [_geom(s, collision=True) for s in solid]
+                col = p.createCollisionShapeArray(
+                    shapeTypes=[g["shapeType"] for g in geoms],
+                    radii=[g.get("radius", 0.0) for g in geoms],
+                    halfExtents=[g.get("halfExtents", [0.0, 0.0, 0.0]) for g in geoms],
+                    lengths=[g.get("height", 0.0) for g in geoms],
+                    collisionFramePositions=[list(s.pos) for s in solid],
+                    collisionFrameOrientations=[p.getQuaternionFromEuler(s.euler)
+                                                for s in solid],
+                    physicsClientId=cid)
             else:
                 col = p.createCollisionShape(**_geom(body, collision=True), physicsClientId=cid)
             parts = [body, *inst.decor]
