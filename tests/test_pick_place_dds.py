@@ -38,6 +38,7 @@ def system(request):
                  "-p", rate, *mount])
     client = RosClient(procs.domain_id)
     client.logs = lambda: "\n".join(procs.log(p)[-3000:] for p in procs.procs)
+    client.control_rate = hz
     try:
         yield client
     finally:
@@ -62,6 +63,8 @@ def test_a_grasp_on_bare_table_is_rejected_before_motion_and_the_next_one_is_use
     """The decoy ranked first lies beside the box: the 3D check turns it down (the reason in
     the status), and the pick goes on with a ground-truth grasp in one attempt. The retry after
     a grasp that missed anyway is tested in the domain (test_task.py)."""
+    if system.control_rate != 125.0:  # the check runs before any setpoint: one rate is enough
+        pytest.skip("the 3D check is independent of the control rate: run at 125 Hz only")
     final, statuses, target, objects = ground_truth_pick(system, 6, "food_box", "gt-decoy",
                                                          decoy=True)
     executing = [s.reason for s in statuses if s.phase == TaskStatus.EXECUTING]
