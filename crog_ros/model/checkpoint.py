@@ -100,16 +100,18 @@ def _save_atomically(ckpt: dict, path) -> Path:
     return path
 
 
-def update_checkpoint(path, *, metrics: dict | None = None, cfg: CROGConfig | None = None
-                      ) -> Path:
-    """Rewrite the checkpoint at ``path`` with new ``metrics`` and/or ``cfg``, keeping
-    everything else it records (weights, selector, vocabulary, object words, train state,
-    data recipe) as it is; atomic like save_checkpoint."""
+def update_checkpoint(path, *, metrics: dict | None = None, cfg: CROGConfig | None = None,
+                      train_state: dict | None = None) -> Path:
+    """Rewrite the checkpoint at ``path`` with new ``metrics``, ``cfg`` and/or
+    ``train_state``, keeping everything else it records (weights, optimizer, selector,
+    vocabulary, object words, data recipe) as it is; atomic like save_checkpoint."""
     ckpt = {k: v for k, v in load_checkpoint(path).items() if k != "config_obj"}
     if metrics is not None:
         ckpt["metrics"] = metrics
     if cfg is not None:
         ckpt["config"] = cfg.validate().to_dict()
+    if train_state is not None:
+        ckpt["train_state"] = train_state
     return _save_atomically(ckpt, path)
 
 

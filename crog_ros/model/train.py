@@ -41,7 +41,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from .checkpoint import load_checkpoint, load_weights_strict, save_checkpoint
+from .checkpoint import load_checkpoint, load_weights_strict, save_checkpoint, update_checkpoint
 from .config import CROGConfig, apply_overrides
 from .crog import CROG, count_parameters
 from .datasets import data_recipe, fit_context_classes, object_words_for, open_split
@@ -493,9 +493,7 @@ def _selector_stage(cfg: CROGConfig, out: Path, state: dict, recipe: dict, data,
                            metrics=metrics, epoch=best.get("epoch"), half=True,
                            selector=selector, train_state=state, **ckpt_extra)
     # last.pt records that the recipe is complete, so --resume does nothing more
-    last = load_checkpoint(out / "last.pt")
-    last["train_state"] = state
-    torch.save({k: v for k, v in last.items() if k != "config_obj"}, out / "last.pt")
+    update_checkpoint(out / "last.pt", train_state=state)
     print(f"selector: val accuracy {info['val']['all']['accuracy']} % "
           f"({info['minutes']:.1f} min) -> {path}", file=sys.stderr)
     return path
