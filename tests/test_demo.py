@@ -64,6 +64,27 @@ def test_short_demo_run_writes_a_complete_report(ros, tmp_path):
     assert shutdown["domain_free"] and not domain_in_use(ros.domain_id)
 
 
+@pytest.mark.skipif(bool(_missing()), reason=f"demo needs the arm node and the shipped default "
+                                              f"checkpoint; missing: {_missing()}")
+def test_oracle_mask_run_hands_the_true_mask_to_the_executor(ros, tmp_path):
+    """`--oracle-mask`: the demo plays perception with the target's ground-truth mask, so the
+    trial is grounded on the target exactly and whatever happens next is execution's."""
+    report_dir = tmp_path / "oracle"
+    proc = ros.start([str(BIN / "table_cleaning"), "--oracle-mask", "--trials", "1",
+                      "--setups", "isolated", "--timeout", "90", "--seed", "2", "--no-images",
+                      "--startup-timeout", "180", "--report", str(report_dir),
+                      "--domain-id", str(ros.domain_id)], cwd=str(tmp_path))
+    rc, _, _ = ros.wait(proc, timeout=600)
+    out = ros.log(proc)
+    assert rc == 0, f"demo failed (rc {rc}):\n{out[-6000:]}"
+    report = json.loads((report_dir / "report.json").read_text())
+    (trial,) = report["trial_log"]
+    assert trial["grounded"] and trial["best_iou"] == pytest.approx(1.0, abs=1e-6), trial
+    assert trial["failure"] in (None, "no_valid_grasp", "ik", "grasp_slip"), trial
+    assert "demo error" not in out
+    assert "execution alone" in (report_dir / "report.md").read_text()
+
+
 def test_cli_help_lists_the_options():
     from crog_ros.demo.table_cleaning import build_parser
 

@@ -96,3 +96,36 @@ def test_single_object_decoding_keeps_the_most_confident_part():
     one = np.zeros_like(mask)
     one[1:4, 1:4] = True
     assert np.array_equal(keep_best_component(one, prob), one)  # one part: unchanged
+
+
+@pytest.mark.skipif(not default_checkpoint_path().is_file(), reason="shipped checkpoint not built")
+def test_grasps_on_a_given_mask_stay_on_it():
+    """`table_cleaning --oracle-mask` decodes the network's grasps on the ground-truth mask:
+    every grasp centre lies on that mask (dilated by the decoding gate), an empty mask gives
+    none, and a mask of another size is refused."""
+    import cv2
+
+    from crog_ros.model.predictor import GATE_PX
+    from crog_ros.sim.robot import SimRobot
+    from crog_ros.sim.scene import SceneBuilder, SceneRequest
+    from crog_ros.sim.world import World
+
+    with World() as world:
+        SimRobot.create(world)
+        scene = SceneBuilder(world).build(SceneRequest(seed=3, num_objects=3, mode="isolated",
+                                                       categories=["food_box"]))
+        rgb, _, seg = world.render()
+    box = next(o for o in scene.objects if o.category == "food_box")
+    mask = seg == box.body_id
+    assert mask.sum() > 500
+    pred = Predictor.load(None)
+    grasps = pred.grasps_on_mask(rgb, "could you hand me the food box", mask, top_k=5)
+    assert 1 <= len(grasps) <= 5 and grasps.shape[1] == 6
+    k = 2 * GATE_PX + 3
+    gate = cv2.dilate(mask.astype(np.uint8), np.ones((k, k), np.uint8)).astype(bool)
+    for x, y in grasps[:, :2]:
+        assert gate[int(round(y)), int(round(x))], (x, y)
+    assert (np.diff(grasps[:, 5]) <= 0).all()
+    assert len(pred.grasps_on_mask(rgb, "the food box", np.zeros_like(mask))) == 0
+    with pytest.raises(ValueError, match="differ in size"):
+        pred.grasps_on_mask(rgb, "the food box", mask[:100])

@@ -3,15 +3,15 @@
 Execution measured apart from grounding (the paper's Table 4). The demo plays perception for
 the trial, on the newest camera frame: the shipped network (or --checkpoint) computes its grasp
 maps for the instruction as usual, and the grasps are decoded on the ground-truth mask instead
-of the predicted one (model.predictor.postprocess, the same decoding the perception node runs).
-The ground-truth mask and those grasps go to the executor as perception's would, so the 3D
-check, the geometric top-up from the mask, planning and execution are the ones under test.
+of the predicted one (Predictor.grasps_on_mask: the perception node's grasp decoding, as
+`crog evaluate --mask-source gt` does it). The ground-truth mask and those grasps go to the
+executor as perception's would, so the 3D check, the geometric top-up from the mask, planning
+and execution are the ones under test.
 """
 from __future__ import annotations
 
 import time
 
-import cv2
 import numpy as np
 
 from crog_msgs.msg import Grasp, ReferringGrasp
@@ -32,20 +32,7 @@ class OraclePerception:
 
     def grasps(self, rgb: np.ndarray, text: str, mask: np.ndarray) -> np.ndarray:
         """The network's grasps for `text`, decoded on `mask` (rows as decode_grasps)."""
-        from crog_ros.model.predictor import postprocess
-        from crog_ros.model.transforms import letterbox_affine, output_affine
-
-        p = self.predictor
-        act, _ = p.raw_maps(rgb, text)
-        h, w = rgb.shape[:2]
-        fwd, _ = letterbox_affine(h, w, p.cfg.input_size)
-        out_aff = output_affine(fwd, p.cfg.out_stride)
-        gh, gw = act["mask"].shape
-        # the ground truth on the network's stride-4 grid, where postprocess reads its mask
-        act = dict(act, mask=cv2.warpAffine(mask.astype(np.float32), out_aff, (gw, gh),
-                                            flags=cv2.INTER_LINEAR))
-        _, _, grasps, _ = postprocess(act, out_aff, (h, w), p.cfg, self.top_k)
-        return grasps
+        return self.predictor.grasps_on_mask(rgb, text, mask, self.top_k)
 
     def send(self, text: str, target_mask: np.ndarray, request_id: str) -> float:
         """Publish the mask and the grasps of the newest frame; returns the wall time sent."""

@@ -346,3 +346,18 @@ class Predictor:
                    for m in dec.matches] if len(dec.matches) > 1 else []
         return Prediction(mask=dec.mask, mask_prob=dec.prob, grasps=dec.grasps,
                           score=dec.score, truncated=cut, text=text, matches=matches)
+
+    def grasps_on_mask(self, rgb: np.ndarray, text: str, mask: np.ndarray,
+                       top_k: int | None = 5) -> np.ndarray:
+        """The network's grasps for ``text`` decoded inside a given (H, W) ``mask`` instead
+        of its own (``table_cleaning --oracle-mask``; ``crog evaluate --mask-source gt`` does
+        the same per batch): rows as ``Prediction.grasps``, in the pixels of ``rgb``."""
+        text = self.check_inputs(rgb, text)
+        mask = np.asarray(mask, bool)
+        if mask.shape != rgb.shape[:2]:
+            raise ValueError(f"mask {mask.shape} and image {rgb.shape[:2]} differ in size")
+        act, _ = self.raw_maps(rgb, text)
+        _, out_aff = self._affine(*rgb.shape[:2])
+        if "qua" not in act or not mask.any():
+            return np.zeros((0, 6), np.float32)
+        return decode_grasps_on_mask(act, out_aff, rgb.shape[:2], self.cfg, mask, top_k=top_k)
