@@ -60,11 +60,14 @@ demo: setup
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
 
-# The ablation table of the model card (7 trainings of ABLATION_MIN minutes each on DATA).
+# The ablation table of the model card: 7 trainings of ABLATION_EPOCHS epochs each on DATA
+# (rows already in docs/ablations/ablations.json for that budget are kept).
 DATA ?= data/synth
-ABLATION_MIN ?= 30
+ABLATION_EPOCHS ?= 2
+ABLATION_SELECTOR_EPOCHS ?= 20
 ablations: setup
-	$(PY) tools/ablations.py --data $(DATA) --budget-min $(ABLATION_MIN)
+	$(PY) tools/ablations.py --data $(DATA) --epochs $(ABLATION_EPOCHS) \
+	  --selector-epochs $(ABLATION_SELECTOR_EPOCHS)
 
 clean:
 	rm -rf $(VENV) build

@@ -1,11 +1,16 @@
 """The ablation table: the one-command recipe once per row, each with one switch changed and the
-same shortened time budget, then `crog evaluate` on the test split.
+same shortened budget, then `crog evaluate` on the test split.
 
-    .venv/bin/python tools/ablations.py --data data/synth --budget-min 30   # or: make ablations
+    .venv/bin/python tools/ablations.py --data data/synth --epochs 2     # or: make ablations
+    .venv/bin/python tools/ablations.py --data data/synth --epochs 2 --rows "full model"
 
-Rows whose results exist are kept, an interrupted training continues with `--resume`, so a
-rerun finishes the table. Writes RUNS/<row>/ (the training run and test.json) and
-OUT/ablations.{json,md}; the model card embeds the Markdown table next to the paper's Table 3.
+The budget is a number of epochs (``--epochs``: machine-independent, so rows run on different
+machines or in different sessions belong in one table) or minutes of the network stage
+(``--budget-min``). Finished rows are kept in OUT/ablations.json under their budget: a later
+run with the same budget skips them and adds the missing ones, so the table can be filled a
+few rows at a time. An interrupted training continues with ``--resume`` from RUNS/<row>/.
+Writes OUT/ablations.{json,md}; the model card embeds the Markdown table next to the paper's
+Table 3.
 """
 from __future__ import annotations
 
@@ -46,12 +51,30 @@ def crog(*args: str) -> None:
     subprocess.run(cmd, check=True)
 
 
+def budget_switches(args) -> list[str]:
+    """The shortened budget as recipe overrides: the shipped recipe's lr decay moves with the
+    epochs as the time budget moves it (crog-cpu: after epoch 6 of 8)."""
+    selector = ([f"recipe.selector_epochs={args.selector_epochs}"]
+                if args.selector_epochs is not None else [])
+    if args.epochs:
+        decay = max(1, round(args.epochs * 6 / 8))
+        return [f"recipe.epochs={args.epochs}", f"recipe.milestones={decay}",
+                "recipe.time_budget_min=0", *selector]
+    return [f"recipe.time_budget_min={args.budget_min:g}", *selector]
+
+
+def budget_key(args) -> str:
+    key = f"epochs={args.epochs}" if args.epochs else f"time_budget_min={args.budget_min:g}"
+    if args.selector_epochs is not None:
+        key += f", selector_epochs={args.selector_epochs}"
+    return key
+
+
 def run_row(name, switches, args) -> dict:
     run = Path(args.runs) / slug(name)
     result = run / "test.json"
     if not result.is_file():
-        sets = [a for s in [f"recipe.time_budget_min={args.budget_min}", *switches]
-                for a in ("--set", s)]
+        sets = [a for s in [*budget_switches(args), *switches] for a in ("--set", s)]
         resume = ["--resume"] if (run / "last.pt").is_file() else []
         crog("train", "--preset", args.preset, "--data", args.data, "--out", str(run),
              "--seed", str(args.seed), "--no-progress", *sets, *resume)
@@ -60,16 +83,21 @@ def run_row(name, switches, args) -> dict:
     return json.loads(result.read_text())
 
 
-def table(rows: dict, budget: float) -> str:
+def table(rows: dict, budget: str) -> str:
     def f(v):
         return "-" if v is None else f"{v:.1f}"
 
     head = ("| row | mIoU | Pr@50 | J@1 | J@Any | " + " | ".join(FAMILIES)
             + " | paper IoU / J@1 |")
-    lines = [f"Every row: `crog train --preset crog-cpu` with `recipe.time_budget_min="
-             f"{budget:g}` and the row's switch, then `crog evaluate` on the test split; "
-             "per-family columns are mIoU.", "", head, "|" + "---|" * (6 + len(FAMILIES))]
-    for name, res in rows.items():
+    lines = [f"Every row: `crog train --preset crog-cpu` with the budget `{budget}` and the "
+             "row's switch, then `crog evaluate` on the test split; per-family columns are "
+             "mIoU; `not run` rows are still to be trained.", "", head,
+             "|" + "---|" * (6 + len(FAMILIES))]
+    for name, _ in ROWS:
+        res = rows.get(name)
+        if res is None:
+            lines.append(f"| {name} | not run |" + " |" * (4 + len(FAMILIES)))
+            continue
         fam = res.get("per_family", {})
         paper = PAPER.get(name)
         lines.append(f"| {name} | {f(res['miou'])} | {f(res['precision']['0.5'])} | "
@@ -84,24 +112,37 @@ def main(argv=None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True, help="dataset root (the shipped model's set)")
     ap.add_argument("--preset", default="crog-cpu")
-    ap.add_argument("--budget-min", type=float, default=30.0, help="training minutes per row")
+    budget = ap.add_mutually_exclusive_group(required=True)
+    budget.add_argument("--epochs", type=int, help="network epochs per row")
+    budget.add_argument("--budget-min", type=float, help="network-stage minutes per row")
+    ap.add_argument("--selector-epochs", type=int, default=None,
+                    help="object selector epochs per row (default: the preset's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs", default="runs/ablations")
     ap.add_argument("--out", default="docs/ablations")
-    ap.add_argument("--rows", nargs="*", default=None, help="row names (default: all)")
+    ap.add_argument("--rows", nargs="*", default=None, choices=[r[0] for r in ROWS],
+                    metavar="ROW", help="row names (default: every row); rows already in "
+                                        "OUT for this budget are skipped")
     args = ap.parse_args(argv)
-    picked = [r for r in ROWS if args.rows is None or r[0] in args.rows]
-    results = {}
-    for name, switches in tqdm(picked, desc="ablation rows", unit="row"):
-        results[name] = run_row(name, switches, args)
+    if args.epochs is not None and args.epochs < 1:
+        ap.error("--epochs must be at least 1")
     out = Path(args.out)
+    book_path = out / "ablations.json"
+    book = json.loads(book_path.read_text()) if book_path.is_file() else {}
+    key = budget_key(args)
+    entry = book.setdefault(key, {"preset": args.preset, "seed": args.seed, "rows": {}})
+    if (entry["preset"], entry["seed"]) != (args.preset, args.seed):
+        ap.error(f"{book_path} holds budget {key} for preset {entry['preset']} seed "
+                 f"{entry['seed']}: use another --out")
+    done = entry["rows"]
+    picked = [r for r in ROWS if r[0] not in done and (args.rows is None or r[0] in args.rows)]
     out.mkdir(parents=True, exist_ok=True)
-    (out / "ablations.json").write_text(json.dumps(
-        {"budget_min": args.budget_min, "preset": args.preset, "seed": args.seed,
-         "rows": {n: {"switches": dict(ROWS)[n], "test": r} for n, r in results.items()}},
-        indent=2))
-    (out / "ablations.md").write_text(table(results, args.budget_min))
-    print(table(results, args.budget_min))
+    for name, switches in tqdm(picked, desc="ablation rows", unit="row"):
+        done[name] = {"switches": switches, "test": run_row(name, switches, args)}
+        book_path.write_text(json.dumps(book, indent=2))  # a finished row is never lost
+    text = table({n: r["test"] for n, r in done.items()}, key)
+    (out / "ablations.md").write_text(text)
+    print(text)
     return 0
 
 
