@@ -40,6 +40,15 @@ def test_rows_of_one_budget_accumulate_and_are_not_retrained(tmp_path):
     assert table.count("| not run |") == 5
     assert "| full model | " in table and "| full model | not run" not in table
 
+    # w/o object selector: the full model's network, evaluated without its selector
+    third = ablations(*common, "--runs", str(tmp_path / "runs1"), "--rows", "w/o object selector")
+    assert third.returncode == 0, third.stderr[-3000:]
+    assert "--no-selector" in third.stderr
+    assert not (tmp_path / "runs1" / "w_o_object_selector" / "model.pt").exists()
+    rows = json.loads((tmp_path / "out" / "ablations.json").read_text()
+                      )["epochs=1, selector_epochs=0"]["rows"]
+    assert len(rows) == 3 and rows["w/o object selector"]["test"]["miou"] >= 0
+
 
 def test_a_budget_is_required_and_rows_are_checked(tmp_path):
     none = ablations("--data", str(tmp_path))

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+NO_SELECTOR = ["recipe.selector_epochs=0"]
 # (row name, --set switches); "without category" removes what is built on it as well
 ROWS = (
     ("full model", []),
@@ -32,7 +33,7 @@ ROWS = (
       "recipe.selector_epochs=0"]),
     ("w/o instance context", ["model.instance_prior=false"]),
     ("w/o spatial context", ["model.spatial_prior=false"]),
-    ("w/o object selector", ["recipe.selector_epochs=0"]),
+    ("w/o object selector", NO_SELECTOR),
 )
 # The paper's Table 3 (OCID-VLG, CROG RN50 from CLIP): RIS IoU / RGS J@1; "-" = not reported
 PAPER = {"full model": (81.1, 77.2), "w/o vision-language decoder": (78.2, 72.3),
@@ -73,6 +74,13 @@ def budget_key(args) -> str:
 def run_row(name, switches, args) -> dict:
     run = Path(args.runs) / slug(name)
     result = run / "test.json"
+    full = Path(args.runs) / slug(ROWS[0][0]) / "model.pt"
+    if switches == NO_SELECTOR and full.is_file() and not result.is_file():
+        # training is bit-identical for a seed (tests/test_train_cli.py), so this row's
+        # network is the full model's: evaluate that one without its selector
+        run.mkdir(parents=True, exist_ok=True)
+        crog("evaluate", "--checkpoint", str(full), "--no-selector", "--data", args.data,
+             "--split", "test", "--out", str(result))
     if not result.is_file():
         sets = [a for s in [*budget_switches(args), *switches] for a in ("--set", s)]
         resume = ["--resume"] if (run / "last.pt").is_file() else []
@@ -91,7 +99,10 @@ def table(rows: dict, budget: str) -> str:
             + " | paper IoU / J@1 |")
     lines = [f"Every row: `crog train --preset crog-cpu` with the budget `{budget}` and the "
              "row's switch, then `crog evaluate` on the test split; per-family columns are "
-             "mIoU; `not run` rows are still to be trained.", "", head,
+             "mIoU; `not run` rows are still to be trained. The w/o object selector row is "
+             "the full model's network evaluated without its selector (`crog evaluate "
+             "--no-selector`): training is bit-identical for a seed, so its own run would "
+             "train the same network.", "", head,
              "|" + "---|" * (6 + len(FAMILIES))]
     for name, _ in ROWS:
         res = rows.get(name)
