@@ -148,12 +148,16 @@ def main(argv=None) -> int:
     done = entry["rows"]
     picked = [r for r in ROWS if r[0] not in done and (args.rows is None or r[0] in args.rows)]
     out.mkdir(parents=True, exist_ok=True)
+    def write() -> str:
+        book_path.write_text(json.dumps(book, indent=2))
+        text = table({n: r["test"] for n, r in done.items()}, key)
+        (out / "ablations.md").write_text(text)
+        return text
+
     for name, switches in tqdm(picked, desc="ablation rows", unit="row"):
         done[name] = {"switches": switches, "test": run_row(name, switches, args)}
-        book_path.write_text(json.dumps(book, indent=2))  # a finished row is never lost
-    text = table({n: r["test"] for n, r in done.items()}, key)
-    (out / "ablations.md").write_text(text)
-    print(text)
+        write()  # a finished row is never lost
+    print(write())
     return 0
 
 
