@@ -275,10 +275,7 @@ class SceneBuilder:
                 solid = [body, *inst.colliding_decor]
                 geoms = [_geom(s, collision=True) for s in solid]
                 col = p.createCollisionShapeArray(
-                    shapeTypes=[g["shapeType"] for g in geoms],
-                    radii=[g.get("radius", 0.0) for g in geoms],
-                    halfExtents=[g.get("halfExtents", [0.0, 0.0, 0.0]) for g in geoms],
-                    lengths=[g.get("height", 0.0) for g in geoms],
+                    **_primitive_arrays(geoms, length_key="height"),
                     collisionFramePositions=[list(s.pos) for s in solid],
                     collisionFrameOrientations=[p.getQuaternionFromEuler(s.euler)
                                                 for s in solid],
@@ -288,10 +285,7 @@ class SceneBuilder:
             parts = [body, *inst.decor]
             geoms = [_geom(s, collision=False) for s in parts]
             vis = p.createVisualShapeArray(
-                shapeTypes=[g["shapeType"] for g in geoms],
-                radii=[g.get("radius", 0.0) for g in geoms],
-                halfExtents=[g.get("halfExtents", [0.0, 0.0, 0.0]) for g in geoms],
-                lengths=[g.get("length", 0.0) for g in geoms],
+                **_primitive_arrays(geoms, length_key="length"),
                 fileNames=[g.get("fileName", "") for g in geoms],
                 meshScales=[g.get("meshScale", [1.0, 1.0, 1.0]) for g in geoms],
                 visualFramePositions=[list(g.get("pos", s.pos)) for g, s in zip(geoms, parts,
@@ -363,6 +357,15 @@ def tight_aabb(shape: str, size, pos, orn) -> tuple[tuple, tuple]:
 
 def _overlap(a, b, gap: float) -> bool:
     return a[0] < b[1] + gap and b[0] < a[1] + gap and a[2] < b[3] + gap and b[2] < a[3] + gap
+
+
+def _primitive_arrays(geoms: list[dict], length_key: str) -> dict:
+    """The per-part lists that pybullet's create*ShapeArray calls share, from _geom dicts;
+    a cylinder's length is "height" in a collision shape and "length" in a visual one."""
+    return {"shapeTypes": [g["shapeType"] for g in geoms],
+            "radii": [g.get("radius", 0.0) for g in geoms],
+            "halfExtents": [g.get("halfExtents", [0.0, 0.0, 0.0]) for g in geoms],
+            "lengths": [g.get(length_key, 0.0) for g in geoms]}
 
 
 def _geom(s: Shape | MeshBody, collision: bool) -> dict:
