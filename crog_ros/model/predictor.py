@@ -356,8 +356,10 @@ class Predictor:
         mask = np.asarray(mask, bool)
         if mask.shape != rgb.shape[:2]:
             raise ValueError(f"mask {mask.shape} and image {rgb.shape[:2]} differ in size")
-        act, _ = self.raw_maps(rgb, text)
-        _, out_aff = self._affine(*rgb.shape[:2])
-        if "qua" not in act or not mask.any():
+        if not mask.any():  # nothing to decode on: no forward pass either
             return np.zeros((0, 6), np.float32)
+        act, _ = self.raw_maps(rgb, text)
+        if "qua" not in act:
+            return np.zeros((0, 6), np.float32)
+        _, out_aff = self._affine(*rgb.shape[:2])
         return decode_grasps_on_mask(act, out_aff, rgb.shape[:2], self.cfg, mask, top_k=top_k)
