@@ -23,30 +23,45 @@ from crog_ros.sim.scene import SceneBuilder, SceneRequest
 from crog_ros.sim.world import LOOK_STREAM, PLACE_STREAM, World
 
 
-def pick_trial(seed: int, mode: str = "cluttered", num_objects: int = 6, target: int = 0,
+def pick_trial(seed: int, mode: str = "cluttered", num_objects: int = 6, target: int | str = 0,
                kins: dict | None = None, config: PickPlaceConfig | None = None,
-               attempts: int = 2, clean: bool = False) -> dict:
-    """Build scene `seed`, pick its `target`-th visible object (by uid) with the executor's
-    domain code; returns the trial's record (plain Python)."""
+               attempts: int = 2, clean: bool = False, request: SceneRequest | None = None,
+               grasp_source=None) -> dict:
+    """Build scene `seed` (or `request`, whose seed is used), pick its `target` with the
+    executor's domain code; returns the trial's record (plain Python).
+
+    target: the index of a visible object (by uid), or a category (its first visible object).
+    grasp_source(rgb, depth, mask, obj) -> ranked rows ``[cx, cy, w, h, angle, quality]``; the
+    default is the mask's geometric grasps, as the executor's top-up makes them."""
     from crog_ros.robot.kinematics import ArmKinematics
 
     kins = kins or {a: ArmKinematics(ur5e.urdf_path(a), ur5e.arm_prefix(a)) for a in ur5e.ARMS}
     cfg = config or PickPlaceConfig()
+    request = request or SceneRequest(seed=seed, num_objects=num_objects, mode=mode)
+    seed, mode = request.seed, request.mode
     with World(clean=clean) as world:
         robot = SimRobot.create(world)
-        scene = SceneBuilder(world).build(SceneRequest(seed=seed, num_objects=num_objects,
-                                                       mode=mode))
+        scene = SceneBuilder(world).build(request)
         look = np.random.default_rng(np.random.SeedSequence([seed, LOOK_STREAM]))
         world.vary(look)
         rgb, ideal, seg = world.render()
-        _, depth = world.sense(rgb, ideal, look)
+        rgb, depth = world.sense(rgb, ideal, look)
         visible = [o for o in sorted(scene.objects, key=lambda o: o.uid)
                    if (seg == o.body_id).sum() >= 200]
+        if isinstance(target, str):
+            visible = [o for o in visible if o.category == target]
+            if not visible:
+                raise ValueError(f"no visible {target} in scene {seed}")
+            target = 0
         obj = visible[target % len(visible)]
         mask = seg == obj.body_id
-        rows = geometric_grasps(mask, depth, world.camera.K, max_grasps=5)
+        if grasp_source is None:
+            rows = geometric_grasps(mask, depth, world.camera.K, max_grasps=5)
+        else:
+            rows = np.asarray(grasp_source(rgb, depth, mask, obj), float).reshape(-1, 6)
         io = SimArmIO(robot, np.random.default_rng(np.random.SeedSequence([seed, PLACE_STREAM])))
-        record = {"seed": seed, "mode": mode, "target": obj.label, "attempts": [],
+        record = {"seed": seed, "mode": mode, "target": obj.label, "category": obj.category,
+                  "attempts": [],
                   "outcome": "succeeded", "reason": ""}
         executed = ExecutionRecord()
 
