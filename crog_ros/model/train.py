@@ -14,14 +14,15 @@ checkpoint (network + object selector + training vocabulary):
 2. **selector** (``selector_epochs`` > 0): the object selector fitted on the frozen best network
    (fit_selector.py), written with it to ``model.pt``.
 
-``recipe.time_budget_min`` (crog-cpu: 92): after every epoch the remaining budget is compared
-with the measured epoch time; when the planned epochs do not fit, the epoch count shrinks and the
-milestones scale with it, so the LR decay still happens. ``--resume`` continues an interrupted run
-where it stopped (mid-recipe: the optimizer state, the per-epoch data order and the stage carry
-over). Training is deterministic for a seed on one device and thread count. Every stage, its
-settings and results are recorded in the checkpoints (``train_state``, ``data_recipe``). AMP on
-CUDA, DistributedDataParallel under ``torchrun`` (gloo on CPU, nccl on CUDA). Logs ``log.csv``
-and ``curves.png`` in the run folder.
+``recipe.time_budget_min`` (crog-cpu: 92): after every epoch the remaining budget is compared with
+the measured epoch time; when the planned epochs do not fit, the epoch count shrinks and the
+milestones scale with it, so the LR decay still happens; when later epochs run faster, the count
+grows back towards the plan until the first milestone has passed. ``--resume`` continues an
+interrupted run where it stopped (mid-recipe: the optimizer state, the per-epoch data order and the
+stage carry over). Training is deterministic for a seed on one device and thread count. Every
+stage, its settings and results are recorded in the checkpoints (``train_state``, ``data_recipe``).
+AMP on CUDA, DistributedDataParallel under ``torchrun`` (gloo on CPU, nccl on CUDA). Logs
+``log.csv`` and ``curves.png`` in the run folder.
 """
 from __future__ import annotations
 
@@ -453,12 +454,18 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
 
 
 def _fit_budget(state: dict, budget_min: float, epoch_s: float) -> None:
-    """Shrink the planned epochs (milestones scaled with them) when they do not fit the
-    remaining time budget."""
-    per_epoch = max(state["elapsed_s"] / max(state["epoch"], 1), epoch_s)
+    """Fit the planned epochs to the remaining time budget, the milestones scaled with them:
+    fewer when they do not fit; back up towards the recipe's plan when later epochs run
+    faster, while no LR milestone has passed. One slow epoch (the machine shared for a
+    while) must not cut the rest of the run for good: the estimate is the median epoch so far,
+    or the last one when that is slower, with the measured overhead between epochs."""
+    times = [float(r["epoch_s"]) for r in state["history"] if "epoch_s" in r] or [epoch_s]
+    overhead = state["elapsed_s"] / max(sum(times), 1e-9)
+    per_epoch = max(float(np.median(times)), float(epoch_s)) * max(overhead, 1.0)
     remaining = budget_min * 60 - state["elapsed_s"]
-    fit = state["epoch"] + int(remaining // per_epoch)
-    if fit < state["epochs"]:
+    fit = min(state["epoch"] + int(remaining // per_epoch), state["orig_epochs"])
+    passed = any(state["epoch"] >= m for m in state["milestones"])
+    if fit < state["epochs"] or (fit > state["epochs"] and not passed):
         new_total = max(fit, state["epoch"])
         scale = new_total / state["orig_epochs"]
         state["milestones"] = sorted({max(1, int(round(m * scale)))
