@@ -65,15 +65,12 @@ def network_grasps(checkpoint: str | None, top_k: int):
 
 
 def failure_kind(record: dict) -> str:
+    """The demo report's failure class of the executor's reason (scoring.EXECUTOR_PREFIXES),
+    so a sweep reads like the oracle report it stands in for."""
     if record["outcome"] == "succeeded":
         return ""
-    reason = record["reason"]
-    for prefix in ("slip", "dropped", "place", "mask", "depth", "ik", "arm"):
-        if reason.startswith(prefix):
-            return prefix
-    if reason.startswith("grasp"):
-        return "descent blocked" if "descent blocked" in reason else "no valid grasp"
-    return "other"
+    word = record["reason"].split(":", 1)[0].strip().lower()
+    return scoring.FAILURES[scoring.EXECUTOR_PREFIXES.get(word, "other")]
 
 
 def summary(records: list[dict]) -> dict:

@@ -60,8 +60,7 @@ def pick_trial(seed: int, mode: str = "cluttered", num_objects: int = 6, target:
         else:
             rows = np.asarray(grasp_source(rgb, depth, mask, obj), float).reshape(-1, 6)
         io = SimArmIO(robot, np.random.default_rng(np.random.SeedSequence([seed, PLACE_STREAM])))
-        record = {"seed": seed, "mode": mode, "target": obj.label, "category": obj.category,
-                  "attempts": [],
+        record = {"seed": seed, "mode": mode, "target": obj.label, "attempts": [],
                   "outcome": "succeeded", "reason": ""}
         executed = ExecutionRecord()
 
