@@ -18,6 +18,7 @@ times are only comparable within one run on one machine (README, Benchmarks).
 
     .venv/bin/python bench/bench_perception.py [--backends torch onnxruntime openvino]
         [--threads 1 2] [--interop 0 1 2] [--instructions 24] [--predict-iters 20]
+        [--inference-thread auto main worker]
 """
 from __future__ import annotations
 
@@ -104,9 +105,11 @@ def bench_predict(backend: str, threads: int, interop: int, work, iters: int,
     return {**stats(total), "stages_ms": {k: stats(v)["median"] for k, v in stages.items()}}
 
 
-def bench_node(backend: str, threads: int, interop: int, work, checkpoint: str | None) -> dict:
+def bench_node(backend: str, threads: int, interop: int, work, checkpoint: str | None,
+               inference_thread: str = "auto") -> dict:
     args = [f"{sys.prefix}/bin/perception", "--ros-args", "-p", f"backend:={backend}",
-            "-p", f"num_threads:={threads}", "-p", f"interop_threads:={interop}"]
+            "-p", f"num_threads:={threads}", "-p", f"interop_threads:={interop}",
+            "-p", f"inference_thread:={inference_thread}"]
     if checkpoint:
         args += ["-p", f"checkpoint:={checkpoint}"]
     procs = RosProcesses()
@@ -206,6 +209,9 @@ def main(argv=None) -> int:
                     help="torch inter-op threads of the node (0 = torch's default); this "
                          "process can size its own pool once only: its predict uses the first")
     ap.add_argument("--checkpoint", default=None, help="default: the shipped model")
+    ap.add_argument("--inference-thread", nargs="*", choices=("auto", "main", "worker"),
+                    default=["auto"], help="the node's inference_thread parameter, each in "
+                    "turn; the bars use the first")
     args = ap.parse_args(argv)
     names = args.backends or available_backends()
     for name in names:
@@ -216,14 +222,18 @@ def main(argv=None) -> int:
     for backend, threads, interop in itertools.product(names, args.threads, args.interop):
         print(f"== {backend}, num_threads {threads}, interop_threads {interop}",
               file=sys.stderr, flush=True)
-        row = {"backend": backend, "num_threads": threads, "interop_threads": interop,
-               "predict_ms": bench_predict(backend, threads, args.interop[0], work,
-                                           args.predict_iters, args.checkpoint)}
-        row["perception"] = bench_node(backend, threads, interop, work, args.checkpoint)
-        row["perception_over_predict"] = round(
-            row["perception"]["latency_ms"]["median"] / row["predict_ms"]["median"], 3)
-        rows.append(row)
-    default = next((r for r in rows if r["backend"] == DEFAULT_BACKEND), rows[0])
+        predict = bench_predict(backend, threads, args.interop[0], work, args.predict_iters,
+                                args.checkpoint)
+        for where in args.inference_thread:
+            row = {"backend": backend, "num_threads": threads, "interop_threads": interop,
+                   "inference_thread": where, "predict_ms": predict}
+            row["perception"] = bench_node(backend, threads, interop, work, args.checkpoint,
+                                           where)
+            row["perception_over_predict"] = round(
+                row["perception"]["latency_ms"]["median"] / predict["median"], 3)
+            rows.append(row)
+    bar_rows = [r for r in rows if r["inference_thread"] == args.inference_thread[0]]
+    default = next((r for r in bar_rows if r["backend"] == DEFAULT_BACKEND), bar_rows[0])
     emit("perception_latency", {
         "image": "640x480 rgb8 + 32FC1", "default_backend": DEFAULT_BACKEND,
         # the default configuration's figures where earlier runs had them
@@ -232,7 +242,7 @@ def main(argv=None) -> int:
         "latency_ms": default["perception"]["latency_ms"],
         "target_median_ms": 250,
         "node_peak_rss_mb": default["perception"]["node_peak_rss_mb"],
-        "bars": bars(rows), "configs": rows,
+        "bars": bars(bar_rows), "configs": rows,
         "machine": machine(predict_interop_threads=args.interop[0]),
     })
     return 0

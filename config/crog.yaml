@@ -37,6 +37,7 @@ perception:
     sync_tolerance: 0.02
     publish_overlay: true
     queue_size: 4
+    inference_thread: auto
 
 grasp_executor:
   ros__parameters:

@@ -88,6 +88,34 @@ def test_busy_policy_queue_full_refuse_and_shutdown_each_end_the_request():
     refusing.worker.stop()
 
 
+def test_main_thread_worker_runs_in_the_caller_and_fails_what_is_left_at_stop():
+    """``in_main_thread``: no thread of its own; the loop runs where `run` is called (the
+    perception node's main thread) until `stop` is set, and every job then still queued (or
+    submitted after) ends with "shutting down"."""
+    gate, stop = threading.Event(), threading.Event()
+    seen = []
+    r = Recorder(gate=gate, queue_size=4, in_main_thread=True)
+    handle = r.worker._handle
+
+    def on_caller_thread(job):
+        seen.append(threading.current_thread().name)
+        handle(job)
+        if job == "a":  # stop while "b" and "c" wait
+            stop.set()
+    r.worker._handle = on_caller_thread
+    assert r.worker.alive() and not r.worker.busy
+    for job in ("a", "b", "c"):
+        assert r.worker.submit(job)
+    gate.set()
+    r.worker.run(stop)  # returns once "a" is done and `stop` is seen
+    assert seen == [threading.current_thread().name]
+    assert r.done == ["a"]
+    assert r.failed == [("b", "shutting down"), ("c", "shutting down")]
+    r.worker.stop()
+    assert not r.worker.alive()
+    assert not r.worker.submit("d") and r.failed[-1] == ("d", "shutting down")
+
+
 def test_param_descriptors_carry_description_and_range():
     d = Param(0.5, "s; older is stale", 0.0, 60.0).descriptor("timeout")
     assert isinstance(d, ParameterDescriptor) and d.description == "s; older is stale"

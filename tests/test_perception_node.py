@@ -6,6 +6,7 @@ truth and that the best grasp lies on the target, and that every bad input gets 
 with a reason.
 """
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -245,3 +246,52 @@ def test_ground_service_answers_like_the_topic_and_publishes_nothing(perception)
     assert abs(c.grasps[-1].grasps[0].x - res.grasp.grasps[0].x) < 1e-6
     empty = c.call(Ground, "/crog/ground", Ground.Request(instruction="  "), timeout=30)
     assert not empty.success and "empty instruction" in empty.reason
+
+
+def test_torch_inference_in_the_main_thread_answers_and_stops_on_two_sigints(ros):
+    """backend torch runs inference in the main thread and spins the executor in a thread
+    beside it (`inference_thread` auto). The answer must be the one the worker thread would
+    give, an unknown `inference_thread` must stop the node at start, and Ctrl-C twice during
+    service must still end the process with code 0."""
+    import os
+    import signal
+
+    from crog_ros.model.predictor import Predictor
+
+    bad = ros.start([f"{sys.prefix}/bin/perception", "--ros-args", "-p",
+                     "inference_thread:=gpu"], log=False)
+    rc, _, err = ros.wait(bad, timeout=120)
+    assert rc == 1 and "inference_thread: 'gpu' is not one of auto, main, worker" in err, err
+
+    node = ros.start([f"{sys.prefix}/bin/perception", "--ros-args", "-p", "backend:=torch",
+                      "-p", "max_frame_age:=10.0"])
+    c = RosClient(ros.domain_id, "main_thread_client")
+    try:
+        c.status = c.collect(TaskStatus, "/crog/status", EVENT_QOS)
+        c.grasps = c.collect(ReferringGrasp, "/crog/grasps", EVENT_QOS)
+        c.timing = c.collect(DiagnosticStatus, "/crog/perception_timing", EVENT_QOS)
+        c.instr = c.node.create_publisher(String, "/instruction", RELIABLE_QOS)
+        c.camera = Camera(c)
+        c.spin_until(lambda: c.instr.get_subscription_count() > 0, 120, "perception up")
+        c.spin_for(1.0)
+        rgb, depth, cam, _, graph = render_scenes([106])[0]
+        text = generate_expression(graph, family="name", rng=np.random.default_rng(6),
+                                   carriers=TRAINING).text
+        c.camera.publish(rgb=rgb, depth=depth, camera=cam)
+        _, final = ask(c, text)
+        assert final.phase == TaskStatus.PERCEIVED, final.reason
+        c.spin_until(lambda: len(c.grasps) and len(c.timing), 10, "grasps and timings")
+        expected = Predictor.load(backend="torch").predict(rgb, text)
+        np.testing.assert_allclose([c.grasps[-1].grasps[0].x, c.grasps[-1].grasps[0].y],
+                                   expected.grasps[0, :2], atol=2.0)
+        assert {kv.key: kv.value for kv in c.timing[-1].values}["backend"] == "torch"
+        c.instr.publish(String(data=text))  # Ctrl-C twice while this one may be running
+        c.spin_for(0.05)
+    finally:
+        c.close()
+    os.killpg(node.pid, signal.SIGINT)
+    time.sleep(0.2)
+    os.killpg(node.pid, signal.SIGINT)
+    node.wait(timeout=20)
+    log = ros.log(node)
+    assert node.returncode == 0 and "Traceback" not in log, log

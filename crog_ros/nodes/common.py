@@ -158,19 +158,27 @@ class RequestWorker:
     `queue_size`, or is refused at once when `refuse_when_busy`; a refused request, one left
     queued at shutdown and one whose handler raised all get `fail`, so every submitted request
     has exactly one terminal outcome.
+
+    ``in_main_thread``: no thread of its own; `run_node` runs the loop in the process's main
+    thread (`run`) and spins the executor beside it: torch inference is faster there
+    (nodes/perception.py, `inference_in_main_thread`).
     """
 
     def __init__(self, name: str, handle, fail, queue_size: int, refuse_when_busy: bool = False,
-                 expected: tuple = ()):
+                 expected: tuple = (), in_main_thread: bool = False):
         self._handle, self._fail = handle, fail
+        self.in_main_thread = bool(in_main_thread)
         self.queue_size = max(0, int(queue_size))
         self.refuse_when_busy = bool(refuse_when_busy) or self.queue_size == 0
         self._expected = tuple(expected)
         self._jobs: queue.Queue = queue.Queue(maxsize=max(1, self.queue_size))
         self._busy = threading.Event()
         self.halt = threading.Event()  # handlers poll it: set when the node shuts down
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
+        self._running = threading.Event()
+        self._thread = None
+        if not self.in_main_thread:
+            self._thread = threading.Thread(target=self.run, name=name, daemon=True)
+            self._thread.start()
 
     @property
     def busy(self) -> bool:
@@ -181,7 +189,9 @@ class RequestWorker:
         return self._jobs.qsize()
 
     def alive(self) -> bool:
-        return self._thread.is_alive()
+        if self._thread is not None:
+            return self._thread.is_alive()
+        return self._running.is_set() or not self.halt.is_set()
 
     def submit(self, job) -> bool:
         """Queue `job`; False (and `fail` called with the reason) when it is refused."""
@@ -211,8 +221,11 @@ class RequestWorker:
             self._jobs.put_nowait(job)
         return taken
 
-    def _run(self):
-        while not self.halt.is_set():
+    def run(self, stop: threading.Event | None = None):
+        """The loop: jobs one at a time until `halt` (or `stop`) is set, then every job still
+        queued fails with "shutting down"."""
+        self._running.set()
+        while not self.halt.is_set() and not (stop is not None and stop.is_set()):
             try:
                 job = self._jobs.get(timeout=0.1)
             except queue.Empty:
@@ -226,13 +239,18 @@ class RequestWorker:
                 self._fail(job, f"internal: {err!r}")
             finally:
                 self._busy.clear()
+        self._running.clear()
         for job in self.remove(lambda _job: True):
             self._fail(job, "shutting down")
 
     def stop(self, timeout: float = 1.0) -> None:
         """Ask the handler to stop (it polls `halt`), fail what is queued, wait for the thread."""
         self.halt.set()
-        self._thread.join(timeout=timeout)
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
+        else:  # the main-thread loop has returned; fail what came in after it
+            for job in self.remove(lambda _job: True):
+                self._fail(job, "shutting down")
 
 
 class LatestJobWorker:
@@ -312,6 +330,38 @@ SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 FLUSH_TIME = 0.3  # s of spinning after close(): terminal statuses and results still go out
 
 
+def _spin(executor, stop: threading.Event, timeout: float = 0.1) -> None:
+    # spin_once with a timeout, so the signal handler above runs within 0.1 s even when no
+    # message arrives (Python handlers run between bytecodes, not inside rcl_wait)
+    while not stop.is_set() and rclpy.ok():
+        executor.spin_once(timeout_sec=timeout)
+
+
+def _spin_beside(executor, stop: threading.Event, worker: RequestWorker) -> None:
+    """The worker's loop in this (main) thread, the executor in a thread beside it; either
+    ending ends both, and an error in the executor's thread is raised here."""
+    errors = []
+
+    def spin():
+        try:  # signals reach the main thread: no need to wake up every 0.1 s here
+            _spin(executor, stop, timeout=1.0)
+        except BaseException as err:  # noqa: BLE001 - handed to the main thread
+            errors.append(err)
+        finally:
+            stop.set()
+
+    spinner = threading.Thread(target=spin, name="rclpy-executor", daemon=True)
+    spinner.start()
+    try:
+        worker.run(stop)
+    finally:
+        stop.set()
+        executor.wake()
+        spinner.join()
+    if errors:
+        raise errors[0]
+
+
 def run_node(factory, args=None, exit_process: bool = True) -> int:
     """Create the node, spin it on a single-threaded executor, exit cleanly on Ctrl-C.
 
@@ -319,7 +369,9 @@ def run_node(factory, args=None, exit_process: bool = True) -> int:
     their own threads), and rclpy's MultiThreadedExecutor starved them under load: with it the
     executor node's setpoint stream fell up to 0.8 s behind its schedule (p99, 125 Hz) and a
     plan was once refused for 0.79 s old joint states; single-threaded, the p99 is ~50 ms
-    (bench/bench_executor_stream.py, same machine and minute).
+    (bench/bench_executor_stream.py, same machine and minute). A node whose ``worker`` is a
+    RequestWorker ``in_main_thread`` gets the main thread for that worker's loop; the executor
+    then spins in a thread beside it.
 
     A StartupError (or ValueError/FileNotFoundError during construction) ends the process with a
     one-line message and exit code 1 instead of a traceback wall.
@@ -353,10 +405,11 @@ def run_node(factory, args=None, exit_process: bool = True) -> int:
             return 1
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # spin_once with a timeout, so the signal handler above runs within 0.1 s even when
-        # no message arrives (Python handlers run between bytecodes, not inside rcl_wait)
-        while not stop.is_set() and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+        worker = getattr(node, "worker", None)
+        if worker is not None and getattr(worker, "in_main_thread", False):
+            _spin_beside(executor, stop, worker)
+        else:
+            _spin(executor, stop)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:  # noqa: BLE001 - last resort: log and exit non-zero

@@ -3,11 +3,12 @@
 Thin adapter around crog_ros.perception.Perception and the CROG predictor. Image callbacks only
 check and store the messages (a frame is converted when a request uses it, as a view of the
 message's buffer); the request worker (nodes/common.py) runs inference, so camera streams are
-never blocked. Two ways in share that worker and one predict path: the /instruction topic
-(answers on /crog/grasps first, then /crog/mask and PERCEIVED on /crog/status; the overlay is
-drawn afterwards by a lower-priority thread; every instruction ends in PERCEIVED or FAILED) and
-the /crog/ground service (the answer comes back in the response only, so a grounding request
-never makes the executor move). Each answer's stage timings go out on /crog/perception_timing.
+never blocked (torch runs in the main thread, the executor beside it: `inference_thread`).
+Two ways in share that worker and one predict path: the /instruction topic (answers on
+/crog/grasps first, then /crog/mask and PERCEIVED on /crog/status; the overlay is drawn
+afterwards by a lower-priority thread; every instruction ends in PERCEIVED or FAILED) and the
+/crog/ground service (the answer comes back in the response only, so a grounding request never
+makes the executor move). Each answer's stage timings go out on /crog/perception_timing.
 """
 from __future__ import annotations
 
@@ -81,7 +82,22 @@ PARAMETERS = {
     "publish_overlay": Param(True, "publish /crog/overlay (rgb8)"),
     "queue_size": Param(4, "requests waiting while one is processed; 0 = refuse when busy",
                         0, 1000),
+    "inference_thread": Param("auto", "where inference runs: main (the process's main "
+                                      "thread, the executor beside it), worker (a thread of "
+                                      "its own; needed when another executor spins the node) "
+                                      "or auto (main for torch, worker otherwise)"),
 }
+INFERENCE_THREADS = ("auto", "main", "worker")
+
+
+def inference_in_main_thread(choice: str, backend: str) -> bool:
+    """torch's 2-thread forward ran 1.3-1.5x slower from a second Python thread than from the
+    main thread; ONNX Runtime was the other way round and OpenVINO did not care
+    (bench/bench_perception.py --inference-thread main worker)."""
+    if choice not in INFERENCE_THREADS:
+        raise StartupError(f"parameter inference_thread: '{choice}' is not one of "
+                           f"{', '.join(INFERENCE_THREADS)}")
+    return choice == "main" or (choice == "auto" and backend == "torch")
 
 
 @dataclass
@@ -98,6 +114,7 @@ class PerceptionNode(Node):
     def __init__(self, **node_kwargs):
         super().__init__("perception", **node_kwargs)
         p = self.params = declare_parameters(self, PARAMETERS)
+        in_main_thread = inference_in_main_thread(p["inference_thread"], p["backend"])
         self.perception = Perception(self._load_predictor(p), top_k=p["top_k"],
                                      min_grounding_score=p["min_grounding_score"])
         self.sync = ApproxTimeSync(tolerance=float(p["sync_tolerance"]))
@@ -110,7 +127,8 @@ class PerceptionNode(Node):
         self._last_failure = ""
         self.worker = RequestWorker("crog-inference", self._answer, self._fail,
                                     queue_size=int(p["queue_size"]),
-                                    expected=(PerceptionError,))
+                                    expected=(PerceptionError,),
+                                    in_main_thread=in_main_thread)
 
         frames = MutuallyExclusiveCallbackGroup()
         self.create_subscription(Image, "/camera/color/image_raw", self._on_color, SENSOR_QOS,
