@@ -9,6 +9,7 @@
 arm:
   ros__parameters:
     real_time_factor: 1.0
+    max_catch_up: 0.02
     camera_rate: 5.0
     joint_state_rate: 240.0
     publish_clock: true

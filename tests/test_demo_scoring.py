@@ -54,6 +54,21 @@ def test_plans_are_deterministic_and_seeded():
     assert [p.seed for p in a] != [p.seed for p in c]
     # only groups the catalog has
     assert {p.group for p in a} <= {"Fruit", "Food Box", "Marker"}
+    # a setup run alone gets the plans it has in the full run
+    both = S.plan_trials(["isolated", "cluttered"], 5, seed=1, catalog_categories=cats)
+    assert S.plan_trials(["cluttered"], 5, seed=1, catalog_categories=cats) == both[5:]
+    assert S.plan_trials(["cluttered", "isolated"], 5, seed=1, catalog_categories=cats) == \
+        both[5:] + both[:5]
+
+
+def test_scene_attempts_start_at_the_plan_and_thin_out_the_table():
+    """The demo's reset and tools/pick_sweep.py walk the same fallback scenes."""
+    plan = S.TrialPlan(setup="isolated", index=0, run_index=0, seed=11, group="Fruit",
+                       category="apple", num_objects=10, distractors=2, families=("name",))
+    tries = list(plan.scene_attempts())
+    assert tries[0] == (11, 10) and len(tries) == 5
+    assert [n for _, n in tries] == [10, 8, 6, 5, 5]  # never fewer than 5, nor than 1 + distractors
+    assert len({s for s, _ in tries}) == 5
 
 
 def test_plan_rejects_unknown_setup_and_empty_catalog():

@@ -132,14 +132,18 @@ def main(argv=None) -> int:
     records, t0 = [], time.monotonic()
     bar = tqdm(plans, desc="pick sweep", unit="trial")
     for plan in bar:
-        request = SceneRequest(seed=plan.seed, num_objects=plan.num_objects, mode=plan.setup,
-                               categories=[plan.category], distractors=plan.distractors)
-        try:
-            rec = pick_trial(plan.seed, kins=kins, config=cfg, request=request,
-                             target=plan.category, grasp_source=source)
-        except ValueError as err:  # the target is hidden in this scene
-            rec = {"seed": plan.seed, "mode": plan.setup, "target": plan.category,
-                   "attempts": [], "outcome": "skipped", "reason": str(err)}
+        for seed, n in plan.scene_attempts():  # the demo's scene, as its reset would find it
+            request = SceneRequest(seed=seed, num_objects=n, mode=plan.setup,
+                                   categories=[plan.category], distractors=plan.distractors)
+            try:
+                rec = pick_trial(seed, kins=kins, config=cfg, request=request,
+                                 target=plan.category, grasp_source=source)
+                break
+            except ValueError as err:  # no free place (try the next), or the target hidden
+                rec = {"seed": seed, "mode": plan.setup, "target": plan.category,
+                       "attempts": [], "outcome": "skipped", "reason": str(err)}
+                if not str(err).startswith("scene request"):
+                    break
         rec = {"index": plan.index, **{k: rec[k] for k in
                                        ("seed", "mode", "target", "attempts", "outcome", "reason")}}
         records.append(rec)

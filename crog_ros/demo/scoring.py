@@ -97,7 +97,7 @@ def available_groups(catalog_categories) -> dict[str, tuple[str, ...]]:
 class TrialPlan:
     setup: str
     index: int  # within the setup
-    run_index: int  # within the run (drives the family cycle)
+    run_index: int  # setup position in SETUPS x trials + index (drives the family cycle)
     seed: int  # scene seed
     group: str  # paper column
     category: str  # catalog category of the target
@@ -105,19 +105,32 @@ class TrialPlan:
     distractors: int
     families: tuple[str, ...]
 
+    def scene_attempts(self, tries: int = 5):
+        """(scene seed, number of objects) for each try at setting the trial's scene up, in
+        order: when one cannot be built (no free place on the table, no expression for the
+        target) the next seed is tried with fewer objects. The demo and tools/pick_sweep.py
+        both follow it, so they see the same scenes."""
+        for attempt in range(tries):
+            yield (self.seed + 104729 * attempt,
+                   max(self.distractors + 1, 5, self.num_objects - 2 * attempt))
+
 
 def plan_trials(setups, trials: int, seed: int, catalog_categories,
                 counts: dict[str, int] | None = None, num_objects=(5, 12),
                 max_distractors: int = 2) -> list[TrialPlan]:
-    """Deterministic trial plans for a run: same seed, same scenes, targets and families."""
+    """Deterministic trial plans for a run: same seed, same scenes, targets and families. A
+    setup's plans do not depend on which other setups run: ``--setups cluttered`` replays the
+    cluttered half of the 50 + 50 of the same seed."""
     groups = available_groups(catalog_categories)
     if not groups:
         raise ValueError("the catalog has none of the paper's target categories")
     counts = {g: n for g, n in (counts or PAPER_TRIALS).items() if g in groups}
-    plans, run_index = [], 0
-    for s, setup in enumerate(setups):
+    plans = []
+    for setup in setups:
         if setup not in SETUPS:
             raise ValueError(f"unknown setup {setup!r} (use {', '.join(SETUPS)})")
+        s = SETUPS.index(setup)
+        run_index = s * trials
         for i, group in enumerate(category_schedule(trials, counts)):
             rng = np.random.default_rng([seed, s, i])
             cats = groups[group]

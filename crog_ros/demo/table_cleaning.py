@@ -295,9 +295,7 @@ class Demo:
         c = self.client
         rng = np.random.default_rng([self.args.seed, plan.run_index, 7])
         last = "no attempt"
-        for attempt in range(5):
-            seed = plan.seed + 104729 * attempt
-            n = max(plan.distractors + 1, 5, plan.num_objects - 2 * attempt)
+        for seed, n in plan.scene_attempts():
             ok, msg, _ = c.reset_scene(seed, n, plan.setup, [plan.category], plan.distractors)
             if not ok:
                 last = f"reset refused: {msg}"

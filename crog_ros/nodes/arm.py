@@ -54,6 +54,10 @@ PARAMETERS = {
     # the README's parameter table and config/crog.yaml mirror this (tests/test_parameters.py)
     "real_time_factor": Param(1.0, "sim seconds per wall second; 0 = as fast as possible",
                               0.0, 100.0),
+    "max_catch_up": Param(0.02, "s behind real time the simulation may fall (a camera render, "
+                          "a reset) before it drops the debt instead of stepping faster than "
+                          "real time: a burst of fast steps outruns the streamed setpoints",
+                          0.0, 10.0),
     "camera_rate": Param(5.0, "Hz (sim time) of colour + depth + camera_info", 0.1, 240.0),
     "joint_state_rate": Param(240.0, "Hz (sim time) of /joint_states, at most the physics rate",
                               1.0, 240.0),
@@ -417,6 +421,7 @@ class ArmNode(Node):
         if self.lockstep:
             self._lockstep()
             return
+        max_lag = float(p["max_catch_up"])
         wall0, sim0, k = time.monotonic(), self.robot.time, 0
         while not self._stop.is_set():
             self._drain()
@@ -425,7 +430,11 @@ class ArmNode(Node):
                 ahead = (self.robot.time - sim0) / rtf - (time.monotonic() - wall0)
                 if ahead > 0:
                     time.sleep(ahead)
-                elif ahead < -1.0:  # far behind (renders, resets): do not try to catch up
+                elif ahead < -max_lag:
+                    # behind (a render, a reset): no burst of fast steps to catch up. The
+                    # executor streams on this clock, polling in wall time; in a burst the
+                    # clock runs past its setpoints, the jitter buffer runs dry and the arm
+                    # stops and jumps, which shook held objects loose during the transfer.
                     wall0, sim0 = time.monotonic(), self.robot.time
 
     def _step(self, k: int) -> int:
