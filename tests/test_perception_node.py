@@ -250,8 +250,8 @@ def test_ground_service_answers_like_the_topic_and_publishes_nothing(perception)
 
 def test_torch_inference_in_the_main_thread_answers_and_stops_on_two_sigints(ros):
     """backend torch runs inference in the main thread and spins the executor in a thread
-    beside it (`inference_thread` auto). The answer must be the one the worker thread would
-    give, an unknown `inference_thread` must stop the node at start, and Ctrl-C twice during
+    beside it (`inference_thread` auto). The answer must be the model's in-process one, an
+    unknown `inference_thread` must stop the node at start, and Ctrl-C twice during
     service must still end the process with code 0."""
     import os
     import signal

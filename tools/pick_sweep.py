@@ -132,18 +132,18 @@ def main(argv=None) -> int:
     records, t0 = [], time.monotonic()
     bar = tqdm(plans, desc="pick sweep", unit="trial")
     for plan in bar:
-        for seed, n in plan.scene_attempts():  # the demo's scene, as its reset would find it
+        # the demo's scene: like its reset, the next fallback when this one has no free place
+        # or no visible target (the demo then finds no expression for it)
+        for seed, n in plan.scene_attempts():
             request = SceneRequest(seed=seed, num_objects=n, mode=plan.setup,
                                    categories=[plan.category], distractors=plan.distractors)
             try:
                 rec = pick_trial(seed, kins=kins, config=cfg, request=request,
                                  target=plan.category, grasp_source=source)
                 break
-            except ValueError as err:  # no free place (try the next), or the target hidden
+            except ValueError as err:
                 rec = {"seed": seed, "mode": plan.setup, "target": plan.category,
                        "attempts": [], "outcome": "skipped", "reason": str(err)}
-                if not str(err).startswith("scene request"):
-                    break
         rec = {"index": plan.index, **{k: rec[k] for k in
                                        ("seed", "mode", "target", "attempts", "outcome", "reason")}}
         records.append(rec)

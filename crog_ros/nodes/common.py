@@ -240,6 +240,9 @@ class RequestWorker:
             finally:
                 self._busy.clear()
         self._running.clear()
+        self._fail_queued()
+
+    def _fail_queued(self) -> None:
         for job in self.remove(lambda _job: True):
             self._fail(job, "shutting down")
 
@@ -249,8 +252,7 @@ class RequestWorker:
         if self._thread is not None:
             self._thread.join(timeout=timeout)
         else:  # the main-thread loop has returned; fail what came in after it
-            for job in self.remove(lambda _job: True):
-                self._fail(job, "shutting down")
+            self._fail_queued()
 
 
 class LatestJobWorker:
