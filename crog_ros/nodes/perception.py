@@ -91,8 +91,8 @@ INFERENCE_THREADS = ("auto", "main", "worker")
 
 
 def inference_in_main_thread(choice: str, backend: str) -> bool:
-    """torch's 2-thread forward ran 1.3-1.5x slower from a second Python thread than from the
-    main thread; ONNX Runtime was the other way round and OpenVINO did not care
+    """torch's 2-thread forward ran 1.2-1.9x slower from a second Python thread than from the
+    main thread; ONNX Runtime and OpenVINO were slower from the main thread
     (bench/bench_perception.py --inference-thread main worker)."""
     if choice not in INFERENCE_THREADS:
         raise StartupError(f"parameter inference_thread: '{choice}' is not one of "
