@@ -71,7 +71,17 @@ def test_camera_info_round_trip_and_uncalibrated():
 
 def test_stamps_round_trip():
     assert stamp_to_sec(sec_to_stamp(12.25)) == pytest.approx(12.25)
-    assert sec_to_stamp(3.9999999999).nanosec < 1_000_000_000
+    # 3 600 physics steps of 1/240 s sum to just under 15 s: the stamp is 15 s, not 14 s
+    # (a fraction rounding up to 1e9 ns once wrapped to 0 and put frames 1 s in the past)
+    t = sum([1.0 / 240.0] * 3600)
+    assert t < 15.0
+    stamp = sec_to_stamp(t)
+    assert (stamp.sec, stamp.nanosec) == (15, 0)
+    rng = np.random.default_rng(0)
+    for t in np.r_[rng.uniform(0, 1e5, 200), np.arange(1, 50) - 1e-12]:
+        stamp = sec_to_stamp(t)
+        assert 0 <= stamp.nanosec < 1_000_000_000
+        assert abs(stamp_to_sec(stamp) - t) < 1e-8
 
 
 def test_sync_pairs_newest_within_tolerance():

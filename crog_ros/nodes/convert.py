@@ -28,8 +28,10 @@ def stamp_to_sec(stamp: Time) -> float:
 
 
 def sec_to_stamp(t: float) -> Time:
-    sec = int(np.floor(t))
-    return Time(sec=sec, nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+    # Round the whole time to nanoseconds first: a sum of physics steps lands just below a
+    # whole second (14.9999999999995), whose fraction rounds up to a full 1e9 ns.
+    ns = int(round(float(t) * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def check_image(msg: Image, encodings: tuple[str, ...], what: str) -> None:
