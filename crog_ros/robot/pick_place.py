@@ -290,15 +290,15 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
         "place": top_down_pose([container[0], container[1], place_z], yaw),
     }
     targets = {k: P.tool0_target(T) for k, T in poses.items()}
-    # pre-grasp, grasp and lift share x, y and yaw: one batch from the current joints, each
-    # answer closest to the previous waypoint; the place is seeded from the lift.
-    vertical = ("pregrasp", "grasp", "lift")
-    cands = dict(zip(vertical, kin.candidates(np.array([targets[k] for k in vertical]),
-                                              q_current), strict=True))
-    cands["place"] = np.empty((0, 6))
+    # All four waypoints in one IK batch from the current joints, each answer closest to the
+    # previous waypoint. A place answer more than branch_jump from the lift's (another branch
+    # of the arm) is solved again seeded from the lift.
+    order = ("pregrasp", "grasp", "lift", "place")
+    cands = dict(zip(order, kin.candidates(np.array([targets[k] for k in order]), q_current),
+                     strict=True))
     q = {"current": q_current}
     ref = q_current
-    for name in (*vertical, "place"):
+    for name in order:
         q[name] = ref = P.solve(cands[name], targets[name], ref, name,
                                 jump_check=name != "pregrasp")
     q["home"] = np.asarray(cfg.home, float)
