@@ -46,6 +46,20 @@ def test_a_grasp_beside_the_box_is_rejected():
     assert not r.ok and "misses the target" in r.reason
 
 
+def test_a_pad_past_the_end_of_a_box_is_rejected_and_a_grasp_near_it_slides_inwards():
+    box = [box_at(-0.1, 0.0, size=(0.05, 0.10), z_top=0.04)]
+    # the pads centred on the box's end (the one towards the camera: the table beyond it is
+    # seen): half of each pad would press on the box's edge and wedge it out
+    end = check(box, 0, -0.1, -0.05)
+    assert not end.ok and "pad would hold the target over only" in end.reason, end.reason
+    off = GraspCheckConfig(pad_coverage=0.0)
+    assert check(box, 0, -0.1, -0.05, config=off).ok  # the rule turned off
+    middle = check(box, 0, -0.1, 0.0)
+    assert middle.ok, middle.reason
+    near = check(box, 0, -0.1, -0.045)  # 5 mm inside the end: slid onto the middle part
+    assert near.ok and near.grasp.position[1] > -0.03, near.reason
+
+
 def test_a_closing_line_across_a_hollow_is_rejected():
     # a square cup 70 mm across, 6 mm walls, its floor 5 mm above the table
     x0, y0, a, w = 0.0, 0.0, 0.035, 0.006

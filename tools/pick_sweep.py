@@ -4,9 +4,12 @@ The trials of `table_cleaning --oracle-mask --seed S` (demo/scoring.plan_trials:
 seeds, setups, target categories and distractor counts) are picked with the target's
 ground-truth mask by the executor's domain code on the simulated cell (demo/sim_trial.py: the
 3D check, the geometric top-up, planning, the plan executor, the retry policy), without DDS.
-It exists to compare grasp-check and ranking settings on the same trials before a real-time
-oracle run; it is not the protocol: the instruction given to the network is the target's
-category name, and scenes are built once (the demo re-rolls a scene it cannot refer to).
+Each scene is seen as the lockstep arm node sees it for `table_cleaning --lockstep --seed S`
+(the camera on the seed's mount, the scene's look and still-frame noise). It exists to compare
+grasp-check and ranking settings on the same trials before a real-time oracle run; it is not
+the protocol: the instruction given to the network is the target's category name (the demo
+words one from the scene, and may name another instance), and scenes are built once (the demo
+re-rolls a scene it cannot refer to).
 
     .venv/bin/python tools/pick_sweep.py --trials 20 --grasps network \\
         --set check.min_candidates=20 --out runs/pick_sweep/always_geometric
@@ -139,7 +142,8 @@ def main(argv=None) -> int:
                                    categories=[plan.category], distractors=plan.distractors)
             try:
                 rec = pick_trial(seed, kins=kins, config=cfg, request=request,
-                                 target=plan.category, grasp_source=source)
+                                 target=plan.category, grasp_source=source,
+                                 camera_pose_seed=args.seed)
                 break
             except ValueError as err:
                 rec = {"seed": seed, "mode": plan.setup, "target": plan.category,

@@ -20,15 +20,25 @@ from crog_ros.robot.pick_place import PickPlaceConfig
 from crog_ros.robot.task import pick_with_retries, plan_task
 from crog_ros.sim.robot import SimArmIO, SimRobot
 from crog_ros.sim.scene import SceneBuilder, SceneRequest
-from crog_ros.sim.world import LOOK_STREAM, PLACE_STREAM, World
+from crog_ros.sim.world import (
+    LOOK_STREAM,
+    PLACE_STREAM,
+    World,
+    mounted_camera_pose,
+    still_frame_noise,
+)
 
 
 def pick_trial(seed: int, mode: str = "cluttered", num_objects: int = 6, target: int | str = 0,
                kins: dict | None = None, config: PickPlaceConfig | None = None,
                attempts: int = 2, clean: bool = False, request: SceneRequest | None = None,
-               grasp_source=None) -> dict:
+               grasp_source=None, camera_pose_seed: int | None = None) -> dict:
     """Build scene `seed` (or `request`, whose seed is used), pick its `target` with the
     executor's domain code; returns the trial's record (plain Python).
+
+    camera_pose_seed: None jitters the camera per scene, as the dataset does; an int sees the
+    scene as the lockstep arm node does with that `camera_pose_seed` (the demo passes its
+    --seed): the camera on that mount, the scene's light and table, its still-frame noise.
 
     target: the index of a visible object (by uid), or a category (its first visible object).
     grasp_source(rgb, depth, mask, obj) -> ranked rows ``[cx, cy, w, h, angle, quality]``; the
@@ -39,13 +49,16 @@ def pick_trial(seed: int, mode: str = "cluttered", num_objects: int = 6, target:
     cfg = config or PickPlaceConfig()
     request = request or SceneRequest(seed=seed, num_objects=num_objects, mode=mode)
     seed, mode = request.seed, request.mode
+    as_node = camera_pose_seed is not None and not clean
     with World(clean=clean) as world:
+        if as_node:
+            world.set_camera_pose(mounted_camera_pose(world.config, int(camera_pose_seed)))
         robot = SimRobot.create(world)
         scene = SceneBuilder(world).build(request)
         look = np.random.default_rng(np.random.SeedSequence([seed, LOOK_STREAM]))
-        world.vary(look)
+        world.vary(look, keep_camera=as_node)
         rgb, ideal, seg = world.render()
-        rgb, depth = world.sense(rgb, ideal, look)
+        rgb, depth = world.sense(rgb, ideal, still_frame_noise(seed) if as_node else look)
         visible = [o for o in sorted(scene.objects, key=lambda o: o.uid)
                    if (seg == o.body_id).sum() >= 200]
         if isinstance(target, str):

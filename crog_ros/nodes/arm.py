@@ -47,7 +47,14 @@ from crog_ros.robot import ur5e
 from crog_ros.sim.catalog import Catalog
 from crog_ros.sim.robot import SimArmConfig, SimRobot
 from crog_ros.sim.scene import SceneBuilder, SceneRequest
-from crog_ros.sim.world import LOOK_STREAM, PLACE_STREAM, TIME_STEP, World, mounted_camera_pose
+from crog_ros.sim.world import (
+    LOOK_STREAM,
+    PLACE_STREAM,
+    TIME_STEP,
+    World,
+    mounted_camera_pose,
+    still_frame_noise,
+)
 from crog_ros.transforms import matrix_to_pose7
 
 PARAMETERS = {
@@ -340,8 +347,7 @@ class ArmNode(Node):
         frames, so which one a node answers on cannot matter)."""
         if not self.lockstep:
             return self._noise, self._place_noise
-        return tuple(np.random.default_rng(np.random.SeedSequence([self._look_seed, s, 1]))
-                     for s in (LOOK_STREAM, PLACE_STREAM))
+        return tuple(still_frame_noise(self._look_seed, s) for s in (LOOK_STREAM, PLACE_STREAM))
 
     def _publish_camera_pose(self):
         """The true camera pose (world <- optical frame): what the executor's

@@ -10,7 +10,9 @@ target marked from its mask). `check_grasp` then asks, for one projected grasp:
 * the closing line crosses the target: moving inwards from each finger, the first material at
   the pads' height is the target; between the two contacts the profile is mostly solid, so a
   line across a mug's hollow or beside a box is rejected;
-* the contact span fits the stroke.
+* the contact span fits the stroke;
+* each pad holds the target over most of its width at its contact: a pad on a box's corner or
+  past its end, or a closing line that leaves through an end face, wedges the object out.
 
 Before the line is judged, the grasp slides along the pads' width onto the middle of the target's
 stretch there (a can is held through its axis, not by a chord near its rim). An accepted grasp is
@@ -43,6 +45,8 @@ class GraspCheckConfig:
     depth_share: float = 0.75  # fingertips this share of the target's height below its top
     footprint_margin: float = 0.003  # finger footprint grown by this on each side [m]
     solid_fraction: float = 0.6  # share of the line between the contacts that must be material
+    # share of each pad's width with target under it just inside its contact (0: not checked)
+    pad_coverage: float = 0.6
     # The measured span (one cell of quantisation less) + this per side must fit the stroke [m]
     contact_margin: float = 0.002
     max_recentre: float = 0.012  # the grasp may move this far along its line onto the target [m]
@@ -293,6 +297,12 @@ def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, top, tip, hmap, gripper
             return GraspCheck(None, 0.0, f"{reasons[0]} (no narrower opening down to "
                               f"{cfg.min_opening * 1e3:.0f} mm is free either)")
     c_left, c_right, clearance = r
+    for side, contact, inward in (("left", c_left, 1.0), ("right", c_right, -1.0)):
+        cover = _pad_coverage(hmap, c0 + (contact + inward * 2 * hmap.cell) * axis, axis, tip,
+                              cfg)
+        if cover < cfg.pad_coverage:
+            return GraspCheck(None, 0.0, f"the {side} pad would hold the target over only "
+                              f"{cover * 100:.0f} % of its width (a corner or an end)")
     span = c_right - c_left
     mid = (c_left + c_right) / 2
     inner = (s >= c_left) & (s <= c_right)
@@ -307,6 +317,20 @@ def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, top, tip, hmap, gripper
     checked = replace(pose, position=position, opening_m=float(span), top_z=top,
                       pregrasp_opening=float(opening))
     return GraspCheck(checked, score, "", opening, float(span))
+
+
+def _pad_coverage(hmap: HeightMap, point, axis, tip: float, cfg: GraspCheckConfig) -> float:
+    """Share of the pad's width, centred on ``point`` (just inside a contact) across the
+    closing ``axis``, with target above the fingertips under it, among the cells the camera saw
+    (a round object's far side is hidden from it; what is unseen is not counted against it)."""
+    n = np.array([-axis[1], axis[0]])
+    t = np.arange(-cfg.pad_width / 2, cfg.pad_width / 2 + 1e-9, hmap.cell / 2)
+    pts = np.asarray(point) + t[:, None] * n
+    seen = np.isfinite(hmap.height_at(pts, seen_only=True))
+    if seen.sum() < len(t) / 3:
+        return 1.0  # too little seen to judge
+    on = hmap.target_at(pts) > tip + cfg.min_material
+    return float(on[seen].mean())
 
 
 def _side_offset(hmap: HeightMap, c0, n, tip: float, cfg: GraspCheckConfig) -> float:

@@ -130,6 +130,13 @@ def mounted_camera_pose(config: dict, seed: int) -> np.ndarray:
     return jitter_camera_pose(config, rng)
 
 
+def still_frame_noise(scene_seed: int, stream: int = LOOK_STREAM) -> np.random.Generator:
+    """Sensor-noise draws for a frame of a still scene in lockstep: the same for every frame
+    of scene `scene_seed` (`stream`: LOOK_STREAM for the scene camera, PLACE_STREAM for the
+    place camera), so which frame a node answers on cannot matter."""
+    return np.random.default_rng(np.random.SeedSequence([int(scene_seed), int(stream), 1]))
+
+
 def place_camera_pose(config: dict) -> np.ndarray:
     """T_world_cam of world.yaml's place_camera (eye, target, up)."""
     cam = config["place_camera"]
