@@ -14,6 +14,7 @@ arm:
     joint_state_rate: 240.0
     publish_clock: true
     control_rate: 125.0
+    stream_buffer: 3.0
     world_config: ''
     initial_scene_seed: 0
     initial_scene_objects: 8

@@ -51,6 +51,33 @@ def test_streamed_trajectory_is_followed_within_1mm(world, kin, rate):
     np.testing.assert_allclose(q[:6], GOAL, atol=1e-4)
 
 
+@pytest.mark.parametrize("buffer, underruns", [(1.0, True), (3.0, False)])
+def test_a_jittery_stream_is_absorbed_by_a_deep_enough_buffer(world, kin, buffer, underruns):
+    """Every 10th setpoint 14 ms late (a sender descheduled on a busy machine): one period of
+    buffer runs dry and the arm stops until the point comes; three periods absorb it, and the
+    tool follows the stream within 1 mm, three periods late."""
+    rate = 125.0
+    arm = SimArm(world, "left", config=SimArmConfig(command_period=1 / rate,
+                                                    stream_buffer=buffer))
+    arm.step(20)
+    seg = plan_segment(ur5e.HOME, GOAL, dt=1 / rate)
+    sent = seg.times + np.where(np.arange(len(seg.times)) % 10 == 5, 0.014, 0.0)
+    latency = buffer / rate + TIME_STEP
+    t0, k, errors = arm.time, 0, []
+    while arm.time < t0 + seg.times[-1] + 0.1:
+        while k < len(seg.times) and arm.time >= t0 + sent[k] - 1e-9:
+            assert arm.command_positions(seg.positions[k]) == (True, "")
+            k += 1
+        arm.step(1)
+        tau = arm.time - t0 - latency
+        q_ref = np.array([np.interp(tau, seg.times, seg.positions[:, j]) for j in range(6)])
+        errors.append(np.linalg.norm(arm.link_pose("tool0")[:3, 3]
+                                     - (arm.T_world_base @ kin.fk(q_ref))[:3, 3]))
+    assert (arm.stream_underruns > 0) == underruns
+    if not underruns:
+        assert max(errors) < 1e-3
+
+
 def test_protective_stop_on_over_limit_jump(world):
     arm = SimArm(world, "right")
     arm.step(10)

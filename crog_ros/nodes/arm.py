@@ -72,6 +72,10 @@ PARAMETERS = {
     "control_rate": Param(125.0, "Hz of the streamed setpoints (the executor's control_rate): "
                           "each is interpolated over one period and checked against the "
                           "velocity limit", 1.0, 1000.0),
+    "stream_buffer": Param(3.0, "command periods (+ one physics step) the arm replays the "
+                           "streamed setpoints late: a point later than that finds the jitter "
+                           "buffer dry and the arm stops until it comes (counted in "
+                           "/diagnostics as <arm>_stream_underruns)", 0.0, 100.0),
     "world_config": Param("", "cell description; empty = the shipped sim/world.yaml"),
     "initial_scene_seed": Param(0, "scene built at start-up; -1 = empty table", -1, 2**31 - 1),
     "initial_scene_objects": Param(8, "objects of the start-up scene", 1, 15),
@@ -141,7 +145,8 @@ class ArmNode(Node):
         self._camera_msgs: tuple = ()
         self._noise = self._new_look(0)
         self.robot = SimRobot.create(
-            self.world, config=SimArmConfig(command_period=1.0 / float(p["control_rate"])))
+            self.world, config=SimArmConfig(command_period=1.0 / float(p["control_rate"]),
+                                            stream_buffer=float(p["stream_buffer"])))
         self.builder = SceneBuilder(self.world, Catalog.load(user=p["catalog"] or None))
         self.scene = None
         if int(p["initial_scene_seed"]) >= 0:
@@ -154,6 +159,7 @@ class ArmNode(Node):
         self._stop = threading.Event()
         self._stopped_published = {}
         self._stop_count = {arm: 0 for arm in self.robot.arms}
+        self._underruns_logged: dict[str, int] = {}
         self._rtf = (time.monotonic(), self.robot.time, None)  # wall, sim, last measured factor
 
         # Commands must reach the sim thread in arrival order: under a multi-threaded executor
@@ -503,6 +509,15 @@ class ArmNode(Node):
         for name, arm in self.robot.arms.items():
             values[f"{name}_protective_stop"] = arm.protective_stop
             values[f"{name}_protective_stops"] = self._stop_count[name]
+            values[f"{name}_stream_underruns"] = arm.stream_underruns
+            new = arm.stream_underruns - self._underruns_logged.get(name, 0)
+            if new > 0:
+                self._underruns_logged[name] = arm.stream_underruns
+                buffer = self.params["stream_buffer"]
+                self.get_logger().warn(
+                    f"{name}: {new} streamed setpoint(s) came after the {buffer:g}-period "
+                    f"jitter buffer ran dry (the arm stopped until each came; "
+                    f"{arm.stream_underruns} in all)")
         if not self._thread.is_alive():
             return DiagnosticStatus.ERROR, "simulation thread stopped", values
         if any(arm.protective_stop for arm in self.robot.arms.values()):

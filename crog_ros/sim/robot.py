@@ -36,6 +36,9 @@ class SimArmConfig:
     velocity_gain: float = 1.0
     command_period: float = 1.0 / ur5e.CONTROL_RATE_HZ  # s; a streamed step may move at most
     velocity_tolerance: float = 0.2  # ... max_velocity * command_period * (1 + this)
+    # The arm replays the stream this many command periods (+ one physics step) late: a point
+    # that arrives later than that finds the buffer run dry, and the arm stops until it comes.
+    stream_buffer: float = 1.0
     finger_force: float = 60.0  # N per finger (the 2F-85 grips with 20-235 N)
     finger_speed: float = 0.1  # m/s
     finger_friction: float = 1.0
@@ -92,6 +95,7 @@ class SimArm:
         self.time = 0.0
         self.protective_stop = False
         self.stop_reason = ""
+        self.stream_underruns = 0  # streamed points that came after the buffer ran dry
         self._setup_gripper()
         self.reset_joints(ur5e.HOME if q0 is None else q0)
 
@@ -164,13 +168,16 @@ class SimArm:
 
     def _queue_stream_point(self, q: np.ndarray) -> None:
         """Jitter buffer: streamed point k is reached at t0 + latency + k * command_period, so
-        the arm replays the stream exactly, one period (+ one physics step) late, although the
-        commands arrive on the physics grid (240 Hz) and not on the stream's (125/500 Hz)."""
+        the arm replays the stream exactly, `stream_buffer` periods (+ one physics step) late,
+        although the commands arrive on the physics grid (240 Hz) and not on the stream's
+        (125/500 Hz), and late by the sender's jitter."""
         period, t, tgt = self.cfg.command_period, self.time, self._target
-        latency = period + TIME_STEP
+        latency = self.cfg.stream_buffer * period + TIME_STEP
         due = tgt.end + period
         # Late (stream paused) or far ahead (stream faster than command_period): re-anchor.
         if not (self._streaming and t < due <= t + 2 * latency):
+            if self._streaming and due <= t:
+                self.stream_underruns += 1  # the arm had stopped, waiting for this point
             q_now = tgt.at(t)  # (re)start the stream from where the setpoint is now
             tgt, due = _Target(np.array([t]), q_now[None]), t + latency
         k0 = max(0, int(np.searchsorted(tgt.times, t, side="right")) - 1)  # drop the played past
