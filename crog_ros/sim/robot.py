@@ -176,8 +176,10 @@ class SimArm:
         due = tgt.end + period
         # Late (stream paused) or far ahead (stream faster than command_period): re-anchor.
         if not (self._streaming and t < due <= t + 2 * latency):
-            if self._streaming and due <= t:
-                self.stream_underruns += 1  # the arm had stopped, waiting for this point
+            if self._streaming and due <= t and np.abs(q - tgt.points[-1]).max() > 1e-9:
+                # the arm had stopped, waiting for this point (a new segment starts where the
+                # last one ended, so a pause between segments is not counted)
+                self.stream_underruns += 1
             q_now = tgt.at(t)  # (re)start the stream from where the setpoint is now
             tgt, due = _Target(np.array([t]), q_now[None]), t + latency
         k0 = max(0, int(np.searchsorted(tgt.times, t, side="right")) - 1)  # drop the played past
