@@ -329,7 +329,9 @@ def _pad_coverage(hmap: HeightMap, point, axis, tip: float, cfg: GraspCheckConfi
     seen = np.isfinite(hmap.height_at(pts, seen_only=True))
     if seen.sum() < len(t) / 3:
         return 1.0  # too little seen to judge
-    on = hmap.target_at(pts) > tip + cfg.min_material
+    # without a mask, whatever stands there is the target (as on the closing line)
+    surface = hmap.target_at(pts) if hmap.has_mask else hmap.height_at(pts, seen_only=True)
+    on = surface > tip + cfg.min_material
     return float(on[seen].mean())
 
 
