@@ -31,7 +31,7 @@ PRESETS: dict[str, dict] = {
             grasp_fg_weight=10.0, grasp_region_loss=True, aux_weight=0.5),
         "decode": dict(grasp_threshold=0.2),
         "recipe": dict(
-            epochs=22, milestones=(18,), lr=1e-3, backbone_lr_mult=1.0, batch_size=8,
+            epochs=28, milestones=(23,), lr=1e-3, backbone_lr_mult=1.0, batch_size=8,
             per_image=4, grad_clip=5.0, warmup_steps=200, time_budget_min=92.0,
             word_dropout=0.1, word_insert=0.2, selector_epochs=60),
     },
