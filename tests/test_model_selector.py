@@ -159,15 +159,12 @@ def test_selector_lives_beside_the_network_and_in_its_checkpoint(tmp_path):
         model_from_checkpoint(save_checkpoint(tmp_path / "n.pt", model, cfg))[2]) is None
 
 
-@pytest.mark.xfail(strict=True, reason="the session-7 and session-10 selectors barely help on "
-                   "these rendered scenes (session 7: 11 of 19 location / relation instructions "
-                   "grounded with it, 10 without; session-4 model: 16 and 5), though val "
-                   "selection accuracy is 83.5 vs 63.0 % (session 10)")
 def test_shipped_selector_tells_objects_of_one_category_apart():
     """Location and relation instructions for every object that admits one, on rendered
     scenes with same-category distractors: the shipped network alone guesses among the
     objects of the named category, with its selector it picks the target (session-4 model:
-    19 instructions on these 4 scenes, 16 grounded with the selector, 5 without)."""
+    19 instructions on these 4 scenes, 16 grounded with the selector, 5 without; the
+    session-7 and session-10 selectors failed it, session 13's passes)."""
     from scenes import render_scenes
 
     from crog_ros.data.expressions import generate_expression
@@ -265,7 +262,8 @@ def test_an_instruction_that_fits_several_objects_is_answered_as_ambiguous():
                            selector_text=vec).matches
 
 
-@pytest.mark.xfail(strict=True, reason="the session-10 model still fails it; session 7's "
+@pytest.mark.xfail(strict=True, reason="the session-10 and session-13 models still fail it; "
+                   "session 7's "
                    "(ambiguity ratio 0.8, calibrated on val for <= 5 % false alarms) called "
                    "'the mug' ambiguous in 0 of 4 two-mug scenes and found 'the black mug' in "
                    "2 of 4; the rule itself is tested above")

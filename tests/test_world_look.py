@@ -252,10 +252,10 @@ def test_shipped_model_masks_on_sensor_images_stay_close_to_clean(shipped, clean
     assert clean > CLEAN_NAME_IOU and noisy >= clean - 0.05, (clean, noisy)
 
 
-@pytest.mark.xfail(strict=True, reason="the session-10 model (14 epochs, test mIoU 52) still fails "
-                   "it; session 7's (test mIoU 43) was thrown by light and table colour on these "
-                   "scenes: mean IoU 0.856 clean -> 0.262 under the varied look; a better-trained "
-                   "model must pass this (then drop the marker)")
+@pytest.mark.xfail(strict=True, reason="the session-13 model (20 epochs, test mIoU 55) still "
+                   "fails it, as session 10's did; session 7's (test mIoU 43) was thrown by "
+                   "light and table colour on these scenes: mean IoU 0.856 clean -> 0.262 under "
+                   "the varied look; a better-trained model must pass this (then drop the marker)")
 def test_masks_under_varied_light_and_table_stay_close_to_clean(shipped, clean_masks):
     """Varied light direction, ambient / specular strength and table colour (the less tidy
     world the shipped model was trained on) cost at most 0.1 mean IoU."""
