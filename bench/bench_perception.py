@@ -6,7 +6,10 @@ For every configuration (backend x torch threads x inter-op threads) this proces
    (median / p90), with that backend and thread count;
 2. starts `perception` with the same parameters as its own process, plays a 640x480 RGB-D
    camera from generated scenes, sends N instructions from the expression engine one at a
-   time, and times each from publish to the /crog/grasps callback here;
+   time, and times each from publish to the /crog/grasps callback here. Just before each
+   instruction this process times one predict of its own on the same frame and text
+   ("paired"): this host's speed drifts by 10-30 % between runs a minute apart, so only
+   figures taken in the same moments give the node's overhead; the ratio bar uses them;
 3. reads the node's per-answer stage timings (/crog/perception_timing: queue, sync, conversion,
    preprocess, forward, selector, decode, message_build, publish, and what follows the answer)
    and the DDS legs on both sides (CLOCK_MONOTONIC is one clock for every process of the
@@ -17,7 +20,7 @@ perception median / p90, their ratio, the stage medians) and the issue-18 bars. 
 times are only comparable within one run on one machine (README, Benchmarks).
 
     .venv/bin/python bench/bench_perception.py [--backends torch onnxruntime openvino]
-        [--threads 1 2] [--interop 0 1 2] [--instructions 24] [--predict-iters 20]
+        [--threads 1 2] [--interop 0 1 2] [--instructions 48] [--predict-iters 20]
         [--inference-thread auto main worker]
 """
 from __future__ import annotations
@@ -53,6 +56,7 @@ from crog_ros.nodes.common import EVENT_QOS, RELIABLE_QOS  # noqa: E402
 STAGES = ("queue", "sync", "conversion", "preprocess", "forward", "selector", "decode",
           "message_build", "publish")
 WARMUP = 2
+PAIR_GAP = 0.3  # s before each paired predict: the node's work after its last answer is done
 BARS = {"perception_over_torch_predict": 1.25, "fastest_predict_over_torch": 0.6,
         "grasps_median_ms": 50.0}
 
@@ -84,29 +88,49 @@ def workload(n: int, seed: int = 0):
     return out
 
 
-def bench_predict(backend: str, threads: int, interop: int, work, iters: int,
-                  checkpoint: str | None) -> dict:
+def load_predictor(backend: str, threads: int, interop: int, checkpoint: str | None):
     from crog_ros.model.predictor import Predictor
-    from crog_ros.timing import StageTimer
 
-    pred = Predictor.load(checkpoint, backend=backend, num_threads=threads,
+    return Predictor.load(checkpoint, backend=backend, num_threads=threads,
                           interop_threads=interop or None)
-    for rgb, _, _, text in work[:WARMUP]:
-        pred.predict(rgb, text)
-    total, stages = [], {}
-    for k in range(iters):
-        rgb, _, _, text = work[WARMUP + k % (len(work) - WARMUP)]
+
+
+class PredictTimes:
+    """In-process predict times, total and per stage."""
+
+    def __init__(self, pred):
+        self.pred, self.total, self.stages = pred, [], {}
+
+    def time(self, rgb, text) -> None:
+        from crog_ros.timing import StageTimer
+
         timer = StageTimer()
         t0 = time.perf_counter()
-        pred.predict(rgb, text, timer=timer)
-        total.append((time.perf_counter() - t0) * 1e3)
+        self.pred.predict(rgb, text, timer=timer)
+        self.total.append((time.perf_counter() - t0) * 1e3)
         for name, ms in timer.ms.items():
-            stages.setdefault(name, []).append(ms)
-    return {**stats(total), "stages_ms": {k: stats(v)["median"] for k, v in stages.items()}}
+            self.stages.setdefault(name, []).append(ms)
+
+    def summary(self, skip: int = 0) -> dict:
+        return {**stats(self.total[skip:]),
+                "stages_ms": {k: stats(v[skip:])["median"] for k, v in self.stages.items()}}
+
+
+def bench_predict(pred, work, iters: int) -> dict:
+    """Back to back, ``iters`` times (the first WARMUP samples of ``work`` warm up)."""
+    for rgb, _, _, text in work[:WARMUP]:
+        pred.predict(rgb, text)
+    times = PredictTimes(pred)
+    for k in range(iters):
+        rgb, _, _, text = work[WARMUP + k % (len(work) - WARMUP)]
+        times.time(rgb, text)
+    return times.summary()
 
 
 def bench_node(backend: str, threads: int, interop: int, work, checkpoint: str | None,
-               inference_thread: str = "auto") -> dict:
+               inference_thread: str = "auto", pred=None) -> dict:
+    """The node's answers; with ``pred`` (this process's predictor of the same backend) also
+    one paired predict just before each instruction."""
     args = [f"{sys.prefix}/bin/perception", "--ros-args", "-p", f"backend:={backend}",
             "-p", f"num_threads:={threads}", "-p", f"interop_threads:={interop}",
             "-p", f"inference_thread:={inference_thread}"]
@@ -126,7 +150,11 @@ def bench_node(backend: str, threads: int, interop: int, work, checkpoint: str |
         c.spin_until(lambda: pub.get_subscription_count() > 0, 180, "perception up")
         sent = []  # (monotonic publish, answer or None)
         failed = 0
+        paired = PredictTimes(pred) if pred is not None else None
         for rgb, depth, camera, text in work:
+            if paired is not None:
+                time.sleep(PAIR_GAP)
+                paired.time(rgb, text)
             cam.publish(rgb=rgb, depth=depth, camera=camera, repeat=2)
             n_ans, n_st = len(answers), len(status)
             t0 = time.monotonic()
@@ -145,7 +173,7 @@ def bench_node(backend: str, threads: int, interop: int, work, checkpoint: str |
         ids = {a[1].request_id for _, a in sent[WARMUP:] if a is not None}
         c.spin_until(lambda: ids <= {t.message for t in timing}, 10, "the stage timings")
         by_id = {t.message: {kv.key: kv.value for kv in t.values} for t in timing}
-        latency, legs_in, legs_out, node_total = [], [], [], []
+        latency, legs_in, legs_out, node_total, unaccounted = [], [], [], [], []
         stages: dict[str, list] = {}
         after: dict[str, list] = {}
         for t0, ans in sent[WARMUP:]:
@@ -159,17 +187,24 @@ def bench_node(backend: str, threads: int, interop: int, work, checkpoint: str |
             node_total.append(float(v["total_ms"]))
             for name in STAGES:
                 stages.setdefault(name, []).append(float(v.get(f"{name}_ms", 0.0)))
+            unaccounted.append(node_total[-1] - sum(stages[name][-1] for name in STAGES))
             for key, value in v.items():
                 if key.startswith("after_"):
                     after.setdefault(key[len("after_"):-len("_ms")], []).append(float(value))
-        return {"instructions": len(latency), "failed_not_found": failed,
-                "latency_ms": stats(latency),
-                "node_total_ms": stats(node_total),
-                "stages_ms": {k: stats(v)["median"] for k, v in stages.items()},
+        out = {"instructions": len(latency), "failed_not_found": failed,
+               "latency_ms": stats(latency),
+               "node_total_ms": stats(node_total),
+               "stages_ms": {k: stats(v)["median"] for k, v in stages.items()},
+               # node total minus its stages: what no stage timer covers (input checks,
+               # the GIL and scheduler between the executor and the inference thread)
+               "outside_stages_ms": stats(unaccounted)["median"],
                 "dds_ms": {"instruction_to_node": stats(legs_in)["median"],
                            "grasps_to_client": stats(legs_out)["median"]},
-                "after_answer_ms": {k: stats(v)["median"] for k, v in after.items()},
-                "node_peak_rss_mb": round(peak_rss_mb(node.pid), 1)}
+               "after_answer_ms": {k: stats(v)["median"] for k, v in after.items()},
+               "node_peak_rss_mb": round(peak_rss_mb(node.pid), 1)}
+        if paired is not None:
+            out["paired_predict_ms"] = paired.summary(skip=WARMUP)
+        return out
     finally:
         c.close()
         procs.close()
@@ -181,9 +216,12 @@ def bars(rows: list[dict]) -> dict:
     out = {"targets": BARS}
     if torch_rows:
         best_torch = min(torch_rows, key=lambda r: r["predict_ms"]["median"])
+        perception = best_torch["perception"]["latency_ms"]["median"]
         out["perception_over_torch_predict"] = round(
-            best_torch["perception"]["latency_ms"]["median"]
-            / best_torch["predict_ms"]["median"], 3)
+            perception / best_torch["perception"]["paired_predict_ms"]["median"], 3)
+        # the same against the back-to-back loop of minutes before: moves with the host
+        out["perception_over_torch_predict_loop"] = round(
+            perception / best_torch["predict_ms"]["median"], 3)
         fastest = min(rows, key=lambda r: r["predict_ms"]["median"])
         out["fastest_predict"] = {k: fastest[k] for k in ("backend", "num_threads",
                                                           "interop_threads")}
@@ -200,7 +238,7 @@ def bars(rows: list[dict]) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--instructions", type=int, default=24)
+    ap.add_argument("--instructions", type=int, default=48)
     ap.add_argument("--predict-iters", type=int, default=20)
     ap.add_argument("--backends", nargs="*", default=None,
                     help="default: every installed one (torch first)")
@@ -222,16 +260,19 @@ def main(argv=None) -> int:
     for backend, threads, interop in itertools.product(names, args.threads, args.interop):
         print(f"== {backend}, num_threads {threads}, interop_threads {interop}",
               file=sys.stderr, flush=True)
-        predict = bench_predict(backend, threads, args.interop[0], work, args.predict_iters,
-                                args.checkpoint)
+        pred = load_predictor(backend, threads, args.interop[0], args.checkpoint)
+        predict = bench_predict(pred, work, args.predict_iters)
         for where in args.inference_thread:
             row = {"backend": backend, "num_threads": threads, "interop_threads": interop,
                    "inference_thread": where, "predict_ms": predict}
             row["perception"] = bench_node(backend, threads, interop, work, args.checkpoint,
-                                           where)
-            row["perception_over_predict"] = round(
-                row["perception"]["latency_ms"]["median"] / predict["median"], 3)
+                                           where, pred)
+            perception = row["perception"]["latency_ms"]["median"]
+            row["perception_over_paired_predict"] = round(
+                perception / row["perception"]["paired_predict_ms"]["median"], 3)
+            row["perception_over_predict"] = round(perception / predict["median"], 3)
             rows.append(row)
+        del pred
     bar_rows = [r for r in rows if r["inference_thread"] == args.inference_thread[0]]
     default = next((r for r in bar_rows if r["backend"] == DEFAULT_BACKEND), bar_rows[0])
     emit("perception_latency", {
