@@ -76,6 +76,7 @@ grasp_executor:
     min_candidates: 3
     quality_weight: 0.5
     grasp_depth_share: 0.75
+    complete_mask: true
     place_check: true
     lockstep: false
     place_camera_extrinsics: [0.0, 0.34, 1.25, 1.0, 0.0, 0.0, 0.0]

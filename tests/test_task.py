@@ -278,3 +278,60 @@ def test_bad_input_fails_before_motion_and_the_arm_never_moves(setup):
                 pick_with_retries(plan, run, lambda: q, 2)
         assert sent == []
         np.testing.assert_array_equal(robot.joint_state()[1], before)
+
+
+def _world_xy(cam, depth):
+    """World (x, y) of every pixel of a depth image of the cell's camera."""
+    v, u = np.mgrid[0 : cam.height, 0 : cam.width]
+    p = np.stack([(u - cam.cx) / cam.fx * depth, (v - cam.cy) / cam.fy * depth, depth], -1)
+    w = p @ T_WORLD_CAM[:3, :3].T + T_WORLD_CAM[:3, 3]
+    return w[..., 0], w[..., 1]
+
+
+def short_mask_scene(cam):
+    """A 50 x 100 mm box (graspable only across its 50 mm side) with a taller neighbour 25 mm
+    beside it, and a mask that stops 17 mm short of the box's far side, as a referring mask
+    that covers two thirds of its object does."""
+    depth, masks = scene_depth(cam, [box_at(-0.1, 0.0, size=(0.05, 0.10)),
+                                     box_at(-0.03, 0.0, size=(0.04, 0.06), z_top=0.09)])
+    x, _ = _world_xy(cam, depth)
+    return depth, masks, masks[0] & (x < -0.092)
+
+
+def test_a_mask_short_of_its_object_is_completed_from_depth_when_nothing_else_fits(setup):
+    from crog_ros.robot.target_mask import MaskCompletionConfig
+
+    cam, kins, q, cfg = setup
+    depth, (box, neighbour), short = short_mask_scene(cam)
+    # on the short mask every grasp across the box closes on its unmasked side ("a
+    # neighbour") and the 100 mm along it does not fit the stroke
+    as_given = PickPlaceConfig(mask_completion=MaskCompletionConfig(enabled=False))
+    with pytest.raises(TaskError, match="^grasp: "):
+        plan_task(np.zeros((0, 6)), depth, short, cam, T_WORLD_CAM, kins, q, as_given)
+    task = plan_task(np.zeros((0, 6)), depth, short, cam, T_WORLD_CAM, kins, q, cfg)
+    assert task.mask_added_px > 0 and "completed from depth" in task.summary()
+    # held across the whole box, at its middle: the completed mask is the box
+    assert abs(task.grasp.position[0] + 0.1) < 0.006
+    assert 0.045 <= task.grasp.opening_m <= 0.06
+    # a mask that fits as given is planned as given
+    assert plan_task(np.zeros((0, 6)), depth, box, cam, T_WORLD_CAM, kins, q,
+                     cfg).mask_added_px == 0
+
+
+def test_mask_completion_takes_the_rest_of_the_object_and_leaves_a_grazed_neighbour_out(setup):
+    from crog_ros.robot.target_mask import complete_mask
+
+    cam, _, _, _ = setup
+    depth, (box, neighbour), short = short_mask_scene(cam)
+    # the mask also spills onto a corner of the neighbour (a fifth of it)
+    x, y = _world_xy(cam, depth)
+    spill = neighbour & (x < -0.042) & (y < -0.005)
+    assert 0.05 < spill.sum() / neighbour.sum() < 0.3
+    completed, added = complete_mask(short | spill, depth, cam, T_WORLD_CAM)
+    assert added == int((completed & ~(short | spill)).sum()) > 0
+    rest = box & ~short
+    assert (completed & rest).sum() >= 0.95 * rest.sum()  # the box's far side is in
+    assert not (completed & neighbour & ~spill).any()  # the neighbour did not grow
+    # an image without depth leaves the mask as it is
+    same, none = complete_mask(short, np.full_like(depth, np.nan), cam, T_WORLD_CAM)
+    assert none == 0 and np.array_equal(same, short)

@@ -62,6 +62,7 @@ from crog_ros.robot.grasp_pose import GripperGeometry
 from crog_ros.robot.kinematics import ArmKinematics
 from crog_ros.robot.pick_place import PickPlaceConfig
 from crog_ros.robot.place_check import ContainerView, PlaceCheckConfig
+from crog_ros.robot.target_mask import MaskCompletionConfig
 from crog_ros.robot.task import ARM_CHOICES, TaskError, pick_with_retries, plan_task
 from crog_ros.robot.trajectory import JointLimits, StreamTiming
 from crog_ros.sim.world import TIME_STEP, load_world_config, place_camera_pose
@@ -138,6 +139,9 @@ def _defaults() -> dict[str, Param]:
         "grasp_depth_share": Param(GraspCheckConfig.depth_share, "fingertips this share of the "
                                    "target's height below its top (at most finger_depth)",
                                    0.0, 1.0),
+        "complete_mask": Param(True, "when no grasp passes the 3D check on the mask as given, "
+                               "complete it with the depth surfaces it mostly covers and check "
+                               "again (a mask short of its object)"),
         "place_check": Param(True, "after the release and the retreat, look into the container "
                              "(/place_camera/depth/image_raw): SUCCEEDED only when the object "
                              "is seen there, else FAILED place:"),
@@ -190,7 +194,8 @@ class GraspExecutorNode(Node):
             check=GraspCheckConfig(enabled=bool(p["grasp_check"]),
                                    min_candidates=int(p["min_candidates"]),
                                    quality_weight=float(p["quality_weight"]),
-                                   depth_share=float(p["grasp_depth_share"])))
+                                   depth_share=float(p["grasp_depth_share"])),
+            mask_completion=MaskCompletionConfig(enabled=bool(p["complete_mask"])))
         self.kins = {a: ArmKinematics(ur5e.urdf_path(a), ur5e.arm_prefix(a), tip="tool0")
                      for a in self.arms}
 

@@ -13,6 +13,7 @@ from crog_ros.robot import ur5e
 from crog_ros.robot.grasp_check import GraspCheckConfig
 from crog_ros.robot.grasp_pose import GraspPose3D, GripperGeometry, fold_yaw, top_down_pose
 from crog_ros.robot.kinematics import ArmKinematics
+from crog_ros.robot.target_mask import MaskCompletionConfig
 from crog_ros.robot.trajectory import (
     JointLimits,
     Segment,
@@ -66,6 +67,8 @@ class PickPlaceConfig:
     base_poses: dict = field(default_factory=ur5e.load_base_poses)  # arm -> T_world_base
     containers: dict = field(default_factory=ur5e.load_container_positions)  # arm -> xyz
     check: GraspCheckConfig = field(default_factory=GraspCheckConfig)  # 3D grasp check
+    # a mask that gives no feasible grasp: completed from the depth image, checked again
+    mask_completion: MaskCompletionConfig = field(default_factory=MaskCompletionConfig)
     scene_clearance: float = 0.03  # gripper / held object above anything on the table [m]
     gripper_radius: float = 0.07  # what the gripper (and its load) sweeps around the tcp [m]
     arm_clearance: float = 0.15  # link origins of two arms this far apart (2 link radii + 3 cm) [m]

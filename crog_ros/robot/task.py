@@ -28,6 +28,7 @@ from crog_ros.robot.pick_place import (
     arm_body_points,
     choose_arm,
 )
+from crog_ros.robot.target_mask import complete_mask
 
 ARM_CHOICES = ("auto", "left", "right")
 __all__ = ["ARM_CHOICES", "TaskError", "TaskPlan", "pick_with_retries", "plan_task",
@@ -43,10 +44,13 @@ class TaskPlan:
     source: str = "network"  # or "geometric" (generated from the mask and depth)
     rejected: list = field(default_factory=list)  # "source #i: reason" of each rejected one
     check_time: float = 0.0  # s spent on the height map and the 3D checks
+    mask_added_px: int = 0  # the mask was completed from depth by this many pixels first
 
     def summary(self) -> str:
         """Which grasp, and how many candidates the checks turned down (status text)."""
         text = f"{self.source} grasp #{self.rank}"
+        if self.mask_added_px:
+            text += f" on the mask completed from depth (+{self.mask_added_px} px)"
         if self.rejected:
             text += f", {len(self.rejected)} candidate(s) rejected ({self.rejected[0]}"
             text += ", ...)" if len(self.rejected) > 1 else ")"
@@ -102,8 +106,10 @@ def plan_task(grasps: np.ndarray, depth: np.ndarray, mask: np.ndarray | None,
               max_grasps: int = 5, tried=()) -> TaskPlan:
     """Check every ranked grasp in 3D (grasp_check.py), add geometric ones from the mask when
     fewer than ``config.check.min_candidates`` pass, re-rank, and plan the best that an allowed
-    arm can execute. ``tried``: image grasps that already failed (their neighbours are left
-    out). Raises TaskError, whose category names the furthest stage any candidate reached."""
+    arm can execute. When no candidate passes the checks on the mask as given, the mask is
+    completed from the depth image (robot/target_mask.py) and the candidates are checked again
+    on it. ``tried``: image grasps that already failed (their neighbours are left out). Raises
+    TaskError, whose category names the furthest stage any candidate reached."""
     if arm_choice not in ARM_CHOICES:
         raise TaskError("arm", f"unknown arm choice '{arm_choice}' (use {', '.join(ARM_CHOICES)})")
     arms = list(kins) if arm_choice == "auto" else [arm_choice]
@@ -112,6 +118,29 @@ def plan_task(grasps: np.ndarray, depth: np.ndarray, mask: np.ndarray | None,
     t0 = time.perf_counter()
     grasps = untried_grasps(np.asarray(grasps, float).reshape(-1, 6), list(tried))
     mask = _check_mask(mask)
+    args = (grasps, depth, camera, T_world_cam, kins, q_currents, config, arms, max_grasps,
+            tried, t0)
+    try:
+        return _plan_on_mask(mask, *args)
+    except TaskError as err:
+        if err.category != "grasp" or mask is None or not config.check.enabled:
+            raise
+        completed, added = complete_mask(mask, depth, camera, T_world_cam, config.table_z,
+                                         config.mask_completion)
+        if not added:
+            raise
+        try:
+            task = _plan_on_mask(completed, *args)
+        except TaskError as again:
+            raise TaskError(again.category, f"{err.detail}; on the mask completed from depth "
+                            f"(+{added} px): {again.detail}") from again
+    task.mask_added_px = added
+    return task
+
+
+def _plan_on_mask(mask, grasps, depth, camera, T_world_cam, kins, q_currents, config, arms,
+                  max_grasps, tried, t0) -> TaskPlan:
+    """plan_task on one (checked) mask."""
     ccfg = config.check
     if len(grasps) == 0 and (mask is None or not ccfg.enabled):
         raise TaskError("grasp", "no grasp candidates in the request"
