@@ -101,7 +101,7 @@ class PredictTimes:
     def __init__(self, pred):
         self.pred, self.total, self.stages = pred, [], {}
 
-    def time(self, rgb, text) -> None:
+    def measure(self, rgb, text) -> None:
         from crog_ros.timing import StageTimer
 
         timer = StageTimer()
@@ -123,7 +123,7 @@ def bench_predict(pred, work, iters: int) -> dict:
     times = PredictTimes(pred)
     for k in range(iters):
         rgb, _, _, text = work[WARMUP + k % (len(work) - WARMUP)]
-        times.time(rgb, text)
+        times.measure(rgb, text)
     return times.summary()
 
 
@@ -154,7 +154,7 @@ def bench_node(backend: str, threads: int, interop: int, work, checkpoint: str |
         for rgb, depth, camera, text in work:
             if paired is not None:
                 time.sleep(PAIR_GAP)
-                paired.time(rgb, text)
+                paired.measure(rgb, text)
             cam.publish(rgb=rgb, depth=depth, camera=camera, repeat=2)
             n_ans, n_st = len(answers), len(status)
             t0 = time.monotonic()

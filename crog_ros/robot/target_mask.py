@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from crog_ros.camera import PinholeCamera
+from crog_ros.camera import PinholeCamera, transform_points
 
 
 @dataclass
@@ -40,10 +40,8 @@ def surfaces(depth, camera: PinholeCamera, T_world_cam, table_z: float,
     valid = np.isfinite(d) & (d > 0.1) & (d < 3.0)
     z = np.where(valid, d, 0.0)
     v, u = np.mgrid[0:d.shape[0], 0:d.shape[1]]
-    u, v = u + origin[0], v + origin[1]
-    R, t = np.asarray(T_world_cam, float)[:3, :3], np.asarray(T_world_cam, float)[:3, 3]
-    height = (R[2, 0] * (u - camera.cx) / camera.fx + R[2, 1] * (v - camera.cy) / camera.fy
-              + R[2, 2]) * z + t[2]
+    height = transform_points(T_world_cam,
+                              camera.back_project(u + origin[0], v + origin[1], z))[..., 2]
     above = valid & (height > table_z + cfg.min_height)
     # a 3x3 median first: sensor noise must not cut a surface into crumbs
     smooth = ndimage.median_filter(z, size=3)
