@@ -148,6 +148,10 @@ class RecipeConfig:
     val_samples: int = 300  # evenly spaced validation subset per epoch (0 = none)
     time_budget_min: float = 0.0  # 0 = no budget; else epochs shrink to fit (milestones too)
     augment: bool = True  # brightness / contrast jitter
+    # CPU training: convolutions and matmuls autocast to bfloat16 (weights, optimizer and loss
+    # stay float32); used only where the CPU computes bf16 natively (AVX-512 BF16 / AMX),
+    # elsewhere emulated bf16 would be slower than float32, so the run warns and stays float32
+    cpu_bf16: bool = False
     # text augmentation so that words outside the training vocabulary have a trained path:
     # each word token is replaced by the unknown token with this probability, and an unknown
     # token is inserted at a random position with probability ``word_insert`` per expression

@@ -25,15 +25,16 @@ PRESETS: dict[str, dict] = {
             clip_resolution=256, text_width=128, text_layers=2, text_heads=4, text_context=24,
             word_len=24, fpn_out=(64, 128, 256), dec_layers=2, dec_heads=4, dec_ffn=512,
             dec_dropout=0.0, proj_dims=(64, 32), proj_skip=(32, 16), use_pretrained_clip=False,
-            kernel_init_std=0.01, category_prior=True, spatial_prior=True, instance_prior=True),
+            kernel_init_std=0.01, category_prior=True, spatial_prior=True, instance_prior=True,
+            use_decoder=False),
         "loss": dict(
             loss_weights={"qua": 2.0, "sin": 1.0, "cos": 1.0, "wid": 1.0}, mask_dice_weight=1.0,
             grasp_fg_weight=10.0, grasp_region_loss=True, aux_weight=0.5),
         "decode": dict(grasp_threshold=0.2),
         "recipe": dict(
-            epochs=28, milestones=(23,), lr=1e-3, backbone_lr_mult=1.0, batch_size=8,
+            epochs=36, milestones=(30,), lr=1e-3, backbone_lr_mult=1.0, batch_size=8,
             per_image=4, grad_clip=5.0, warmup_steps=200, time_budget_min=92.0,
-            word_dropout=0.1, word_insert=0.2, selector_epochs=60),
+            word_dropout=0.1, word_insert=0.2, selector_epochs=60, cpu_bf16=True),
     },
     # tests only
     "crog-tiny": {

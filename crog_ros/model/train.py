@@ -120,6 +120,14 @@ def lr_factor(epoch: int, step_in_epoch: int, steps_per_epoch: int, milestones, 
     return f
 
 
+def cpu_has_native_bf16() -> bool:
+    """True where oneDNN runs bfloat16 in hardware (AVX-512 BF16 or AMX)."""
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
 def seed_everything(seed: int) -> None:
     random.seed(seed)
     np.random.seed(seed % (2**32))
@@ -217,6 +225,9 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     seed_everything(seed + D.rank)
     model.to(D.device)
     use_amp = D.device.type == "cuda"
+    cpu_bf16 = rc.cpu_bf16 and D.device.type == "cpu" and cpu_has_native_bf16()
+    if rc.cpu_bf16 and D.device.type == "cpu" and not cpu_bf16 and D.main:
+        log.warning("recipe.cpu_bf16: this CPU has no native bfloat16; training in float32")
     if D.enabled and D.device.type == "cuda":
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
     net = model
@@ -286,7 +297,8 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
         n_params = count_parameters(model)
         print(f"preset {cfg.name}: {n_params / 1e6:.2f} M parameters, {len(train_ds)} train "
               f"samples, vocabulary {len(vocabulary)} tokens, {steps_per_epoch} steps/epoch x "
-              f"{D.world} process(es) x batch {per_rank}, device {D.device}", file=sys.stderr)
+              f"{D.world} process(es) x batch {per_rank}, device {D.device}"
+              + (", bf16 autocast" if cpu_bf16 else ""), file=sys.stderr)
         (out / "config.json").write_text(json.dumps(
             {"config": cfg.to_dict(), "seed": seed, "world_size": D.world,
              "data": data_recipe(data) if data else {}, "argv": sys.argv}, indent=2))
@@ -294,6 +306,7 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     recipe = {"data": data_recipe(data) if data else {}, "seed": seed, "world_size": D.world,
               "warmup_steps": warmup_steps, "train_samples": len(train_ds),
               "val_samples": len(val_ds) if val_ds is not None else 0,
+              "precision": "bf16 autocast" if cpu_bf16 else ("amp" if use_amp else "float32"),
               "command": " ".join(sys.argv), "stages": ["network"] + (
                   ["selector"] if rc.selector_epochs > 0 else [])}
     ckpt_extra = dict(vocabulary=vocabulary, object_words=object_words)
@@ -329,8 +342,11 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             for key in ("semantic", "target_class", "anchor_class", "instances",
                         "target_instance"):
                 tg[key] = batch[key].to(D.device, non_blocking=True)
-            with torch.autocast(D.device.type, enabled=use_amp):
+            with torch.autocast(D.device.type, enabled=use_amp or cpu_bf16,
+                                dtype=torch.bfloat16 if cpu_bf16 else None):
                 outputs = net(img, toks, batch["image_index"].to(D.device))
+            if cpu_bf16:
+                outputs = {k: v.float() for k, v in outputs.items()}
             loss, parts = crog_loss(outputs, tg, cfg)
             opt.zero_grad(set_to_none=True)
             scaler.scale(loss).backward()
