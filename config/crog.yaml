@@ -76,6 +76,8 @@ grasp_executor:
     min_candidates: 3
     quality_weight: 0.5
     grasp_depth_share: 0.75
+    max_top_slope: 20.0
+    occlusion_margin: 0.01
     complete_mask: true
     place_check: true
     lockstep: false

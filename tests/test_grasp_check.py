@@ -140,3 +140,73 @@ def test_pads_off_the_middle_of_the_target_slide_along_their_width_onto_it():
              box_at(-0.06, -0.01, size=(0.02, 0.02), z_top=0.09)]
     kept = check(boxes, 0, -0.1, 0.02)
     assert kept.ok and kept.grasp.position[1] == pytest.approx(0.02, abs=0.003)
+
+
+def test_target_pixels_without_depth_count_as_target_on_its_top():
+    """A 70 mm box whose right half returned no depth (a taller neighbour's stereo shadow, a
+    dark print): its mask still covers it, so the fingers open around the whole box instead of
+    around the seen half, where the right finger would come down on the box."""
+    depth, masks = scene_depth(CAMERA, [box_at(-0.1, 0.0, size=(0.07, 0.06))])
+    u = np.arange(CAMERA.width)[None, :].repeat(CAMERA.height, 0)
+    centre_u = CAMERA.project(np.linalg.inv(T_WORLD_CAM)[:3] @ [-0.1, 0.0, 0.05, 1.0])[0]
+    depth = np.where(masks[0] & (u > centre_u), np.nan, depth)
+    whole = check_grasp(pose(-0.1, 0.0), HeightMap(depth, masks[0], CAMERA, T_WORLD_CAM), GRIP)
+    assert whole.ok and whole.span == pytest.approx(0.07, abs=0.005), whole.reason
+    assert whole.grasp.position[0] == pytest.approx(-0.1, abs=0.004)
+    off = GraspCheckConfig(fill_target_gaps=False)
+    half = check_grasp(pose(-0.1, 0.0), HeightMap(depth, masks[0], CAMERA, T_WORLD_CAM, config=off),
+                       GRIP, off)
+    # without the fill the seen half is all there is: the right finger's inner face would be
+    # inside the box's true extent (x up to -0.065)
+    assert half.ok and half.span < 0.045
+    assert half.grasp.position[0] + GRIP.stroke / 2 < -0.065
+
+
+def test_a_finger_is_not_sent_into_space_a_neighbour_hides_from_the_camera():
+    """The camera looks towards +y. A 120 mm box in front of the target hides the table
+    between them: the near finger would go down there blind (the target's own hidden part
+    could be there). Space hidden by the target itself (behind it) is the target's own side."""
+    target = box_at(0.0, 0.03, size=(0.06, 0.05), z_top=0.05)
+    front = (-0.05, 0.05, -0.07, -0.045, 0.12)
+    depth, masks = scene_depth(CAMERA, [target, front])
+    hmap = HeightMap(depth, masks[0], CAMERA, T_WORLD_CAM)
+    r = check_grasp(pose(0.0, 0.03, yaw=math.pi / 2), hmap, GRIP)
+    assert not r.ok and "neighbour hides the view" in r.reason, r.reason
+    off = GraspCheckConfig(occlusion_margin=0.0)
+    assert check_grasp(pose(0.0, 0.03, yaw=math.pi / 2),
+                       HeightMap(depth, masks[0], CAMERA, T_WORLD_CAM, config=off), GRIP, off).ok
+    # closing along x the fingers stay in view, beside the target
+    assert check_grasp(pose(0.0, 0.03), hmap, GRIP).ok
+    # the same target alone and 150 mm tall hides the table behind itself: no objection
+    tall, tall_masks = scene_depth(CAMERA, [box_at(0.0, 0.03, size=(0.06, 0.05), z_top=0.15)])
+    alone = check_grasp(pose(0.0, 0.03, yaw=math.pi / 2),
+                        HeightMap(tall, tall_masks[0], CAMERA, T_WORLD_CAM), GRIP)
+    assert alone.ok, alone.reason
+
+
+def tilted_box_depth(x0, x1, y0, y1, z0, slope_deg):
+    """Depth and mask of the table with one box whose top rises along +y from z0 at y0."""
+    v, u = np.mgrid[0 : CAMERA.height, 0 : CAMERA.width]
+    rays = np.stack([(u - CAMERA.cx) / CAMERA.fx, (v - CAMERA.cy) / CAMERA.fy,
+                     np.ones_like(u, float)], -1)
+    R, t = T_WORLD_CAM[:3, :3], T_WORLD_CAM[:3, 3]
+    w = rays @ R.T
+    depth = -t[2] / w[..., 2]
+    b = math.tan(math.radians(slope_deg))
+    lam = (z0 + b * (t[1] - y0) - t[2]) / (w[..., 2] - b * w[..., 1])
+    p = t + w * lam[..., None]
+    hit = (p[..., 0] >= x0) & (p[..., 0] <= x1) & (p[..., 1] >= y0) & (p[..., 1] <= y1)
+    hit &= (lam > 0) & (lam < depth)
+    return np.where(hit, lam, depth).astype(np.float32), hit
+
+
+def test_a_tilted_top_is_not_squeezed_along_its_slope():
+    depth, mask = tilted_box_depth(-0.13, -0.07, -0.03, 0.03, 0.04, 25.0)
+    hmap = HeightMap(depth, mask, CAMERA, T_WORLD_CAM)
+    along = check_grasp(pose(-0.1, 0.0, yaw=math.pi / 2), hmap, GRIP)
+    assert not along.ok and "slopes 2" in along.reason, along.reason
+    across = check_grasp(pose(-0.1, 0.0), hmap, GRIP)  # along the hinge: upright faces
+    assert across.ok, across.reason
+    flat_depth, flat_mask = tilted_box_depth(-0.13, -0.07, -0.03, 0.03, 0.05, 0.0)
+    assert check_grasp(pose(-0.1, 0.0, yaw=math.pi / 2),
+                       HeightMap(flat_depth, flat_mask, CAMERA, T_WORLD_CAM), GRIP).ok

@@ -139,6 +139,13 @@ def _defaults() -> dict[str, Param]:
         "grasp_depth_share": Param(GraspCheckConfig.depth_share, "fingertips this share of the "
                                    "target's height below its top (at most finger_depth)",
                                    0.0, 1.0),
+        "max_top_slope": Param(GraspCheckConfig.max_top_slope_deg, "deg; a target whose top "
+                               "rises more steeply than this along the closing line (tilted on "
+                               "a neighbour) is not grasped along it (0: not checked)",
+                               0.0, 90.0),
+        "occlusion_margin": Param(GraspCheckConfig.occlusion_margin, "m; a finger does not go "
+                                  "down where a neighbour nearer the camera by more than this "
+                                  "hid the view (0: unseen space counts as table)", 0.0, 0.5),
         "complete_mask": Param(True, "when no grasp passes the 3D check on the mask as given, "
                                "complete it with the depth surfaces it mostly covers and check "
                                "again (a mask short of its object)"),
@@ -194,7 +201,9 @@ class GraspExecutorNode(Node):
             check=GraspCheckConfig(enabled=bool(p["grasp_check"]),
                                    min_candidates=int(p["min_candidates"]),
                                    quality_weight=float(p["quality_weight"]),
-                                   depth_share=float(p["grasp_depth_share"])),
+                                   depth_share=float(p["grasp_depth_share"]),
+                                   max_top_slope_deg=float(p["max_top_slope"]),
+                                   occlusion_margin=float(p["occlusion_margin"])),
             mask_completion=MaskCompletionConfig(enabled=bool(p["complete_mask"])))
         self.kins = {a: ArmKinematics(ur5e.urdf_path(a), ur5e.arm_prefix(a), tip="tool0")
                      for a in self.arms}

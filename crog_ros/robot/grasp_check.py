@@ -1,16 +1,19 @@
 """Every grasp candidate checked in 3D before it is planned (no rclpy).
 
 A top-down `HeightMap` of the scene is built from the registered depth image (every object, the
-target marked from its mask). `check_grasp` then asks, for one projected grasp:
+target marked from its mask; target pixels without depth put on the target's top). `check_grasp`
+then asks, for one projected grasp:
 
 * the grasp depth: fingertips below the target's top by a share of its height (never deeper than
   ``finger_depth``, never closer to the table than ``table_clearance``);
 * both finger footprints are free from the pre-grasp down to that depth (neighbours and table as
-  the depth image shows them), at the widest pre-grasp opening for which they are;
+  the depth image shows them, and not hidden from the camera by a neighbour), at the widest
+  pre-grasp opening for which they are;
 * the closing line crosses the target: moving inwards from each finger, the first material at
   the pads' height is the target; between the two contacts the profile is mostly solid, so a
   line across a mug's hollow or beside a box is rejected;
-* the contact span fits the stroke;
+* the contact span fits the stroke, and the target's top between the contacts does not slope
+  steeply along the line (a tilted box is squeezed on slanted faces);
 * each pad holds the target over most of its width at its contact: a pad on a box's corner or
   past its end, or a closing line that leaves through an end face, wedges the object out.
 
@@ -28,7 +31,7 @@ import numpy as np
 from scipy.ndimage import maximum_filter
 from scipy.spatial import cKDTree
 
-from crog_ros.camera import PinholeCamera
+from crog_ros.camera import PinholeCamera, invert_transform, transform_points
 from crog_ros.robot.grasp_pose import GraspPose3D, GripperGeometry
 from crog_ros.robot.urdf import DEFAULT_GRIPPER
 
@@ -41,6 +44,16 @@ class GraspCheckConfig:
     # objects count as table: what hides there is mostly the object's own vertical side, which
     # the fingers pass beside.
     fill_radius: float = 0.0
+    # Target pixels without depth (the stereo shadow of a taller neighbour, a dark print) are
+    # put on the target's top surface, where the camera ray meets it: seen in colour, they are
+    # target material, and taken as table a finger would be sent down onto them.
+    fill_target_gaps: bool = True
+    # A finger footprint the camera could not see because a neighbour stands in front of it
+    # (a nearer depth than this margin at the footprint's pixel, off the target's mask) may
+    # hold anything, the hidden part of the target included: no finger goes down there.
+    # Space hidden by the target itself (its far side) is not: there the fingers pass beside
+    # its own wall. 0 turns the test off [m].
+    occlusion_margin: float = 0.01
     min_material: float = 0.004  # above the fingertips: material the pads would touch [m]
     depth_share: float = 0.75  # fingertips this share of the target's height below its top
     footprint_margin: float = 0.003  # finger footprint grown by this on each side [m]
@@ -49,6 +62,11 @@ class GraspCheckConfig:
     pad_coverage: float = 0.6
     # The measured span (one cell of quantisation less) + this per side must fit the stroke [m]
     contact_margin: float = 0.002
+    # The target's top may rise or fall along the closing line by at most this angle between
+    # the contacts (its middle part, fitted): a box tilted on a neighbour is squeezed on slanted
+    # faces and pops out of the pads in the lift; closing along the tilt's hinge meets upright
+    # faces instead [deg] (0: not checked)
+    max_top_slope_deg: float = 20.0
     max_recentre: float = 0.012  # the grasp may move this far along its line onto the target [m]
     # ... and this far along the pads' width, onto the middle of the target's stretch there
     # (0: not at); within side_tolerance of the middle it stays; side_search: how far that
@@ -96,13 +114,13 @@ class HeightMap:
         tgt = (np.asarray(mask, bool)[v0:v1:s, u0:u1:s] if mask is not None
                else np.zeros_like(valid))
         self.has_mask = mask is not None
-        z = d[valid]
-        cam = np.stack([(u[valid] - camera.cx) / camera.fx * z,
-                        (v[valid] - camera.cy) / camera.fy * z, z], axis=1)
         T = np.asarray(T_world_cam, float)
-        pts = cam @ T[:3, :3].T + T[:3, 3]
-        if len(pts) == 0:
-            pts = np.zeros((0, 3))
+        # kept (not copied) for the occlusion test of unseen cells
+        self._view = (np.asarray(depth, np.float64), None if mask is None else
+                      np.asarray(mask, bool), camera, invert_transform(T), min_depth, max_depth)
+        pts = transform_points(T, camera.back_project(u[valid], v[valid], d[valid]))
+        pts = pts.reshape(-1, 3)
+        on = tgt[valid]
         if robot is not None and len(robot) and len(pts):
             # the arms are in view too: drop what lies on them (they are not obstacles here,
             # and the planner checks them from their joints)
@@ -111,9 +129,18 @@ class HeightMap:
                 pts[high], distance_upper_bound=cfg.robot_radius)
             keep = np.ones(len(pts), bool)
             keep[high[np.isfinite(dist)]] = False
-            pts, tgt_valid = pts[keep], keep
-        else:
-            tgt_valid = None
+            pts, on = pts[keep], on[keep]
+        gaps = tgt & ~valid
+        self.gaps_filled = 0  # target pixels placed on its top for want of depth
+        if cfg.fill_target_gaps and gaps.any() and on.any():
+            top = float(np.percentile(pts[on, 2], 90))
+            ray = camera.back_project(u[gaps], v[gaps], 1.0).reshape(-1, 3) @ T[:3, :3].T
+            ray = ray[ray[:, 2] < -1e-9]  # rays that go down to the top's plane
+            lam = (top - T[2, 3]) / ray[:, 2]
+            extra = T[:3, 3] + lam[lam > 0, None] * ray[lam > 0]
+            self.gaps_filled = len(extra)
+            pts = np.concatenate([pts, extra])
+            on = np.concatenate([on, np.ones(len(extra), bool)])
         self.origin = pts[:, :2].min(axis=0) if len(pts) else np.zeros(2)
         ij = np.floor((pts[:, :2] - self.origin) / self.cell).astype(int)
         self.shape = tuple(ij.max(axis=0) + 1) if len(pts) else (1, 1)
@@ -122,7 +149,6 @@ class HeightMap:
         seen = np.full(size, -np.inf)
         np.maximum.at(seen, flat, pts[:, 2])
         target = np.full(size, -np.inf)
-        on = tgt[valid] if tgt_valid is None else tgt[valid][tgt_valid]
         np.maximum.at(target, flat[on], pts[on, 2])
         seen, target = seen.reshape(self.shape), target.reshape(self.shape)
         self.seen = np.isfinite(seen)
@@ -167,6 +193,23 @@ class HeightMap:
         if exclude_target:
             h = np.where(np.isfinite(self.target_at(pts)), self.table_z, h)
         return float(h.max())
+
+    def hidden_by_neighbour(self, xyz, margin: float) -> np.ndarray:
+        """True where world points (..., 3) were hidden from the camera by something other
+        than the target: their pixel shows a valid depth more than `margin` nearer, off the
+        target's mask."""
+        depth, mask, camera, T_cam_world, lo, hi = self._view
+        pts = transform_points(T_cam_world, xyz)
+        uv = np.nan_to_num(np.round(camera.project(pts)), nan=-1.0).astype(int)
+        H, W = depth.shape
+        inside = ((uv[..., 0] >= 0) & (uv[..., 0] < W) & (uv[..., 1] >= 0) & (uv[..., 1] < H))
+        u, v = np.clip(uv[..., 0], 0, W - 1), np.clip(uv[..., 1], 0, H - 1)
+        seen = depth[v, u]
+        hidden = inside & np.isfinite(seen) & (seen >= lo) & (seen <= hi) & (
+            seen < pts[..., 2] - margin)
+        if mask is not None:
+            hidden &= ~mask[v, u]
+        return hidden
 
     def covers(self, xy) -> np.ndarray:
         """True where world xy (..., 2) lies inside the mapped region."""
@@ -223,17 +266,27 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
     s = np.arange(-half, half + 1e-9, step)
     across = np.arange(-cfg.pad_width / 2, cfg.pad_width / 2 + 1e-9, step)
 
-    def closing_line(c):
+    def closing_line(c, tip=None):
         """Heights under the jaws along the closing line through c: where fingers land, where
-        they touch (seen only), and the target's."""
+        they touch (seen only), and the target's; with the fingertip height ``tip``, also
+        where a neighbour hid the space above it from the camera."""
         pts = c + s[:, None, None] * axis + across[None, :, None] * n  # (S, A, 2)
-        h_seen = hmap.height_at(pts, seen_only=True).max(axis=1)
+        seen = hmap.height_at(pts, seen_only=True)
+        h_seen = seen.max(axis=1)
         h_tgt = hmap.target_at(pts).max(axis=1)
         if not hmap.has_mask:  # without a mask, whatever stands on the table under the jaws
             h_tgt = np.where(h_seen > table_z + cfg.min_material, h_seen, -np.inf)
-        return hmap.height_at(pts).max(axis=1), h_seen, h_tgt
+        hidden = np.zeros(len(s), bool)
+        unseen = ~np.isfinite(seen)
+        if tip is not None and cfg.occlusion_margin > 0 and unseen.any():
+            at = np.zeros(seen.shape, bool)
+            z = np.full(int(unseen.sum()), tip + cfg.min_material)
+            at[unseen] = hmap.hidden_by_neighbour(np.column_stack([pts[unseen], z]),
+                                                  cfg.occlusion_margin)
+            hidden = at.any(axis=1)
+        return hmap.height_at(pts).max(axis=1), h_seen, h_tgt, hidden
 
-    _, _, h_tgt = closing_line(c0)
+    h_tgt = closing_line(c0)[2]
     between = np.abs(s) <= gripper.stroke / 2
     tops = h_tgt[between & np.isfinite(h_tgt)]
     if tops.size == 0:
@@ -251,7 +304,7 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
     lines = [c0 + shift * n, c0] if shift else [c0]
     result = None
     for c in lines:
-        r = _check_line(pose, c, axis, s, *closing_line(c), top, tip, hmap, gripper, cfg,
+        r = _check_line(pose, c, axis, s, *closing_line(c, tip), top, tip, hmap, gripper, cfg,
                         opening)
         if r.ok:
             return r
@@ -259,8 +312,8 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
     return result
 
 
-def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, top, tip, hmap, gripper, cfg,
-                opening) -> GraspCheck:
+def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, hidden, top, tip, hmap, gripper,
+                cfg, opening) -> GraspCheck:
     """check_grasp's verdict on the closing line through ``c0`` (samples ``s`` along
     ``axis``) at fingertip height ``tip``."""
     solid = h_seen > tip + cfg.min_material
@@ -286,7 +339,8 @@ def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, top, tip, hmap, gripper
     reasons = []
     opening = gripper.stroke if opening is None else min(float(opening), gripper.stroke)
     while True:
-        r = _try_opening(s, solid, on_target, h_all, opening, tip, gripper, cfg, hmap.cell)
+        r = _try_opening(s, solid, on_target, h_all, hidden, opening, tip, gripper, cfg,
+                         hmap.cell)
         if isinstance(r, tuple):
             break
         if r.startswith("target is"):  # narrower openings cannot help
@@ -303,6 +357,10 @@ def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, top, tip, hmap, gripper
         if cover < cfg.pad_coverage:
             return GraspCheck(None, 0.0, f"the {side} pad would hold the target over only "
                               f"{cover * 100:.0f} % of its width (a corner or an end)")
+    slope = _top_slope(s, h_tgt, c_left, c_right)
+    if cfg.max_top_slope_deg > 0 and slope > cfg.max_top_slope_deg:
+        return GraspCheck(None, 0.0, f"the target's top slopes {slope:.0f} deg along the closing "
+                          "line (tilted: the pads would meet slanted faces)")
     span = c_right - c_left
     mid = (c_left + c_right) / 2
     inner = (s >= c_left) & (s <= c_right)
@@ -317,6 +375,18 @@ def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, top, tip, hmap, gripper
     checked = replace(pose, position=position, opening_m=float(span), top_z=top,
                       pregrasp_opening=float(opening))
     return GraspCheck(checked, score, "", opening, float(span))
+
+
+def _top_slope(s, h_tgt, c_left: float, c_right: float) -> float:
+    """Angle [deg] of the line fitted to the target's surface over the middle 60 % between the
+    contacts (a flat or a round top gives ~0: a round one is symmetric about its middle)."""
+    mid, half = 0.5 * (c_left + c_right), 0.3 * (c_right - c_left)
+    sel = (np.abs(s - mid) <= half) & np.isfinite(h_tgt)
+    if sel.sum() < 4:
+        return 0.0
+    x = s[sel] - s[sel].mean()
+    slope = float(x @ (h_tgt[sel] - h_tgt[sel].mean()) / max(float(x @ x), 1e-12))
+    return math.degrees(math.atan(abs(slope)))
 
 
 def _pad_coverage(hmap: HeightMap, point, axis, tip: float, cfg: GraspCheckConfig) -> float:
@@ -368,17 +438,19 @@ def _central_run(on: np.ndarray, s: np.ndarray, max_gap: float):
     return idx[starts[k]], idx[ends[k]]
 
 
-def _try_opening(s, solid, on_target, h_all, opening, tip, gripper, cfg, cell):
+def _try_opening(s, solid, on_target, h_all, hidden, opening, tip, gripper, cfg, cell):
     """(left contact, right contact, footprint clearance) for one pre-grasp opening, or why not."""
     fingers = []
     for sign in (-1.0, 1.0):
         lo, hi = opening / 2, opening / 2 + cfg.pad_thickness + cfg.footprint_margin
         foot = (sign * s >= lo) & (sign * s <= hi)
         top = float(h_all[foot].max()) if foot.any() else -np.inf
+        side = "left" if sign < 0 else "right"
         if top > tip:
-            side = "left" if sign < 0 else "right"
             return (f"{side} finger lands on something {(top - tip) * 1e3:.0f} mm above the "
                     f"grasp depth")
+        if hidden[foot].any():
+            return f"{side} finger would go down where a neighbour hides the view"
         fingers.append(tip - top)
     inside = np.abs(s) < opening / 2
     idx = np.flatnonzero(inside & solid)
