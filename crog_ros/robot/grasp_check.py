@@ -1,7 +1,7 @@
 """Every grasp candidate checked in 3D before it is planned (no rclpy).
 
 A top-down `HeightMap` of the scene is built from the registered depth image (every object, the
-target marked from its mask; target pixels without depth put on the target's top). `check_grasp`
+target marked from its mask; target pixels without depth take the nearest measured one's). `check_grasp`
 then asks, for one projected grasp:
 
 * the grasp depth: fingertips below the target's top by a share of its height (never deeper than
@@ -28,7 +28,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.ndimage import maximum_filter
+from scipy.ndimage import distance_transform_edt, maximum_filter
 from scipy.spatial import cKDTree
 
 from crog_ros.camera import PinholeCamera, invert_transform, transform_points
@@ -44,9 +44,10 @@ class GraspCheckConfig:
     # objects count as table: what hides there is mostly the object's own vertical side, which
     # the fingers pass beside.
     fill_radius: float = 0.0
-    # Target pixels without depth (the stereo shadow of a taller neighbour, a dark print) are
-    # put on the target's top surface, where the camera ray meets it: seen in colour, they are
-    # target material, and taken as table a finger would be sent down onto them.
+    # Target pixels without depth (the stereo shadow of a taller neighbour, a dark print) take
+    # the depth of the nearest target pixel with one: seen in colour, they are target material,
+    # and taken as table a finger would be sent down onto them. (Not the top's height for all:
+    # a side face's pixel put there would land in front of the object.)
     fill_target_gaps: bool = True
     # A finger footprint the camera could not see because a neighbour stands in front of it
     # (a nearer depth than this margin at the footprint's pixel, off the target's mask) may
@@ -131,15 +132,14 @@ class HeightMap:
             keep[high[np.isfinite(dist)]] = False
             pts, on = pts[keep], on[keep]
         gaps = tgt & ~valid
-        self.gaps_filled = 0  # target pixels placed on its top for want of depth
-        if cfg.fill_target_gaps and gaps.any() and on.any():
-            top = float(np.percentile(pts[on, 2], 90))
-            ray = camera.back_project(u[gaps], v[gaps], 1.0).reshape(-1, 3) @ T[:3, :3].T
-            ray = ray[ray[:, 2] < -1e-9]  # rays that go down to the top's plane
-            lam = (top - T[2, 3]) / ray[:, 2]
-            extra = T[:3, 3] + lam[lam > 0, None] * ray[lam > 0]
+        self.gaps_filled = 0  # target pixels given the depth of the nearest measured one
+        seen_target = tgt & valid
+        if cfg.fill_target_gaps and gaps.any() and seen_target.any():
+            _, (iv, iu) = distance_transform_edt(~seen_target, return_indices=True)
+            extra = transform_points(T, camera.back_project(u[gaps], v[gaps],
+                                                            d[iv[gaps], iu[gaps]]))
             self.gaps_filled = len(extra)
-            pts = np.concatenate([pts, extra])
+            pts = np.concatenate([pts, extra.reshape(-1, 3)])
             on = np.concatenate([on, np.ones(len(extra), bool)])
         self.origin = pts[:, :2].min(axis=0) if len(pts) else np.zeros(2)
         ij = np.floor((pts[:, :2] - self.origin) / self.cell).astype(int)
