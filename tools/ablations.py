@@ -23,7 +23,10 @@ from pathlib import Path
 from tqdm import tqdm
 
 NO_SELECTOR = ["recipe.selector_epochs=0"]
-# (row name, --set switches); "without category" removes what is built on it as well
+# Every row starts from the paper's network, with the vision-language decoder: crog-cpu ships
+# without it (models/README.md), which is the decoder row's network
+PAPER_NETWORK = ["model.use_decoder=true"]
+# (row name, --set switches on top); "without category" removes what is built on it as well
 ROWS = (
     ("full model", []),
     ("w/o vision-language decoder", ["model.use_decoder=false"]),
@@ -82,7 +85,8 @@ def run_row(name, switches, args) -> dict:
         crog("evaluate", "--checkpoint", str(full), "--no-selector", "--data", args.data,
              "--split", "test", "--out", str(result))
     if not result.is_file():
-        sets = [a for s in [*budget_switches(args), *switches] for a in ("--set", s)]
+        sets = [a for s in [*budget_switches(args), *PAPER_NETWORK, *switches]
+                for a in ("--set", s)]
         resume = ["--resume"] if (run / "last.pt").is_file() else []
         crog("train", "--preset", args.preset, "--data", args.data, "--out", str(run),
              "--seed", str(args.seed), "--no-progress", *sets, *resume)

@@ -1,8 +1,8 @@
 """Every grasp candidate checked in 3D before it is planned (no rclpy).
 
 A top-down `HeightMap` of the scene is built from the registered depth image (every object, the
-target marked from its mask; target pixels without depth take the nearest measured one's). `check_grasp`
-then asks, for one projected grasp:
+target marked from its mask; target pixels without depth take the nearest measured one's).
+`check_grasp` then asks, for one projected grasp:
 
 * the grasp depth: fingertips below the target's top by a share of its height (never deeper than
   ``finger_depth``, never closer to the table than ``table_clearance``);
