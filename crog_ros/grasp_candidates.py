@@ -18,7 +18,7 @@ from crog_ros.grasp import EVAL_GRASP_HEIGHT_PX, fold_angle
 REFERENCE_WIDTH_PX = 640  # the image width the pixel defaults below are chosen for
 
 
-def _slope(x: np.ndarray, y: np.ndarray) -> float:
+def lsq_slope(x: np.ndarray, y: np.ndarray) -> float:
     """Least-squares slope of y over x (what polyfit(x, y, 1)[0] gives)."""
     xc = x - x.mean()
     return float(xc @ (y - y.mean()) / (xc @ xc))
@@ -112,7 +112,7 @@ def geometric_grasps(mask, depth=None, K=None, max_grasps: int = 12, directions:
             if chord > max_chord or chord < 2:
                 continue
             # contour slope at each contact: normal within the friction cone of the closing line
-            slope_l, slope_r = abs(_slope(bins, lefts)), abs(_slope(bins, rights))
+            slope_l, slope_r = abs(lsq_slope(bins, lefts)), abs(lsq_slope(bins, rights))
             if max(slope_l, slope_r) > tan_cone:
                 continue
             antipodal = 1.0 - 0.5 * (slope_l + slope_r) / tan_cone

@@ -225,8 +225,9 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     seed_everything(seed + D.rank)
     model.to(D.device)
     use_amp = D.device.type == "cuda"
-    cpu_bf16 = rc.cpu_bf16 and D.device.type == "cpu" and cpu_has_native_bf16()
-    if rc.cpu_bf16 and D.device.type == "cpu" and not cpu_bf16 and D.main:
+    wants_bf16 = rc.cpu_bf16 and D.device.type == "cpu"
+    cpu_bf16 = wants_bf16 and cpu_has_native_bf16()
+    if wants_bf16 and not cpu_bf16 and D.main:
         log.warning("recipe.cpu_bf16: this CPU has no native bfloat16; training in float32")
     if D.enabled and D.device.type == "cuda":
         model = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)

@@ -32,6 +32,7 @@ from scipy.ndimage import distance_transform_edt, maximum_filter
 from scipy.spatial import cKDTree
 
 from crog_ros.camera import PinholeCamera, invert_transform, transform_points
+from crog_ros.grasp_candidates import lsq_slope
 from crog_ros.robot.grasp_pose import GraspPose3D, GripperGeometry
 from crog_ros.robot.urdf import DEFAULT_GRIPPER
 
@@ -131,14 +132,12 @@ class HeightMap:
             keep = np.ones(len(pts), bool)
             keep[high[np.isfinite(dist)]] = False
             pts, on = pts[keep], on[keep]
-        gaps = tgt & ~valid
-        self.gaps_filled = 0  # target pixels given the depth of the nearest measured one
+        gaps = tgt & ~valid  # target pixels: given the depth of the nearest measured one
         seen_target = tgt & valid
         if cfg.fill_target_gaps and gaps.any() and seen_target.any():
             _, (iv, iu) = distance_transform_edt(~seen_target, return_indices=True)
             extra = transform_points(T, camera.back_project(u[gaps], v[gaps],
                                                             d[iv[gaps], iu[gaps]]))
-            self.gaps_filled = len(extra)
             pts = np.concatenate([pts, extra.reshape(-1, 3)])
             on = np.concatenate([on, np.ones(len(extra), bool)])
         self.origin = pts[:, :2].min(axis=0) if len(pts) else np.zeros(2)
@@ -384,9 +383,7 @@ def _top_slope(s, h_tgt, c_left: float, c_right: float) -> float:
     sel = (np.abs(s - mid) <= half) & np.isfinite(h_tgt)
     if sel.sum() < 4:
         return 0.0
-    x = s[sel] - s[sel].mean()
-    slope = float(x @ (h_tgt[sel] - h_tgt[sel].mean()) / max(float(x @ x), 1e-12))
-    return math.degrees(math.atan(abs(slope)))
+    return math.degrees(math.atan(abs(lsq_slope(s[sel], h_tgt[sel]))))
 
 
 def _pad_coverage(hmap: HeightMap, point, axis, tip: float, cfg: GraspCheckConfig) -> float:
