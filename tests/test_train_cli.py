@@ -240,4 +240,5 @@ def test_checkpoint_records_the_training_vocabulary(trained):
     odd = tokenize(["could you pick the red box please robot"], 17)
     assert vocab.unknown_words(odd) >= 2
     assert int((vocab.map(odd) == UNK_ID).sum()) >= 1
+    assert vocab.words and (tuple(seen[0, 2:3].tolist()) in vocab.words)  # "pick", whole
     assert ck["object_words"] and "apple" in ck["object_words"]

@@ -7,6 +7,8 @@ Layout (format 2)::
      "tokenizer": TOKENIZER_ID, "state_dict": {...network...},
      "selector_state": {...} | None (the object selector, a module of the predictor),
      "vocabulary": [token ids seen in training] | None,
+     "vocabulary_words": [[token ids of one whole word seen in training], ...] | None
+                         (optional: without it each token is judged on its own),
      "object_words": [words naming the training catalog's objects] | None,
      "state_dtype": "float32" | "float16",
      "data_recipe": {...}, "metrics": {...}, "epoch": int, "created": iso time,
@@ -65,8 +67,9 @@ def save_checkpoint(path, model: torch.nn.Module, cfg: CROGConfig, *, data_recip
     ``vocabulary``: a ``Vocabulary`` or a list of token ids (None = not recorded);
     ``object_words``: the words that name objects of the training catalog."""
     model = getattr(model, "module", model)
+    words = None
     if vocabulary is not None and not isinstance(vocabulary, list):
-        vocabulary = vocabulary.to_list()
+        vocabulary, words = vocabulary.to_list(), vocabulary.words_list()
     ckpt = {
         "magic": MAGIC,
         "format_version": FORMAT_VERSION,
@@ -76,6 +79,7 @@ def save_checkpoint(path, model: torch.nn.Module, cfg: CROGConfig, *, data_recip
         "state_dict": _state(model, half),
         "selector_state": _state(selector, half) if selector is not None else None,
         "vocabulary": vocabulary,
+        "vocabulary_words": words,
         "object_words": list(object_words) if object_words is not None else None,
         "state_dtype": "float16" if half else "float32",
         "data_recipe": data_recipe or {},
@@ -101,11 +105,14 @@ def _save_atomically(ckpt: dict, path) -> Path:
 
 
 def update_checkpoint(path, *, metrics: dict | None = None, cfg: CROGConfig | None = None,
-                      train_state: dict | None = None) -> Path:
-    """Rewrite the checkpoint at ``path`` with new ``metrics``, ``cfg`` and/or
-    ``train_state``, keeping everything else it records (weights, optimizer, selector,
-    vocabulary, object words, data recipe) as it is; atomic like save_checkpoint."""
+                      train_state: dict | None = None, vocabulary_words=None) -> Path:
+    """Rewrite the checkpoint at ``path`` with new ``metrics``, ``cfg``, ``train_state`` and/or
+    ``vocabulary_words`` (lists of token ids), keeping everything else it records (weights,
+    optimizer, selector, vocabulary, object words, data recipe) as it is; atomic like
+    save_checkpoint."""
     ckpt = {k: v for k, v in load_checkpoint(path).items() if k != "config_obj"}
+    if vocabulary_words is not None:
+        ckpt["vocabulary_words"] = [list(map(int, w)) for w in vocabulary_words]
     if metrics is not None:
         ckpt["metrics"] = metrics
     if cfg is not None:
@@ -226,7 +233,7 @@ def vocabulary_from_checkpoint(ckpt: dict):
     from .vocab import Vocabulary
 
     ids = ckpt.get("vocabulary")
-    return Vocabulary(ids) if ids else None
+    return Vocabulary(ids, ckpt.get("vocabulary_words")) if ids else None
 
 
 def load_weights_strict(model: torch.nn.Module, state: dict, source: str = "checkpoint",
