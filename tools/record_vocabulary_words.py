@@ -10,8 +10,11 @@ words of other data. The checkpoint is rewritten atomically; nothing else in it 
 import argparse
 import sys
 
-from crog_ros.model.checkpoint import model_from_checkpoint, update_checkpoint, \
-    vocabulary_from_checkpoint
+from crog_ros.model.checkpoint import (
+    model_from_checkpoint,
+    update_checkpoint,
+    vocabulary_from_checkpoint,
+)
 from crog_ros.model.datasets import open_split
 from crog_ros.model.vocab import Vocabulary
 
