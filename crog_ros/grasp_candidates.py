@@ -20,8 +20,16 @@ REFERENCE_WIDTH_PX = 640  # the image width the pixel defaults below are chosen 
 
 def lsq_slope(x: np.ndarray, y: np.ndarray) -> float:
     """Least-squares slope of y over x (what polyfit(x, y, 1)[0] gives)."""
-    xc = x - x.mean()
-    return float(xc @ (y - y.mean()) / (xc @ xc))
+    n = len(x)
+    xc = x - x.sum() / n  # x.mean() without its per-call overhead (called per slice)
+    return float(xc @ (y - y.sum() / n) / (xc @ xc))
+
+
+def _median(x: np.ndarray) -> float:
+    """np.median of a short 1-D array, without its per-call overhead (a slice has ~20 rows)."""
+    x = np.sort(x)
+    k = len(x) // 2
+    return float(x[k]) if len(x) % 2 else 0.5 * float(x[k - 1] + x[k])
 
 
 def _distinct(rows: np.ndarray, min_distance_px: float, min_angle: float) -> np.ndarray:
@@ -94,21 +102,27 @@ def geometric_grasps(mask, depth=None, K=None, max_grasps: int = 12, directions:
     for n_dir, a in enumerate(angles):
         u = np.array([math.cos(a), -math.sin(a)])
         v = np.array([math.sin(a), math.cos(a)])
-        pu, pv = X * u[0] + Y * u[1], X * v[0] + Y * v[1]
-        lo, hi = pv.min(), pv.max()
+        # pixels sorted across the closing line: a slice is a contiguous run, and within it
+        # the rows (pv rounded) are runs too
+        order = np.argsort(X * v[0] + Y * v[1], kind="stable")
+        pv = (X * v[0] + Y * v[1])[order]
+        pu = (X * u[0] + Y * u[1])[order]
+        row = np.round(pv)
+        lo, hi = pv[0], pv[-1]
         extent = max(hi - lo, 1e-6)
         for o in np.arange(lo + jaw / 2, hi - jaw / 2 + 1e-6, max(jaw / 2, 1.0)):
-            sel = np.abs(pv - o) <= jaw / 2
-            if sel.sum() < 4:
+            i0 = np.searchsorted(pv, o - jaw / 2, side="left")
+            i1 = np.searchsorted(pv, o + jaw / 2, side="right")
+            if i1 - i0 < 4:
                 continue
-            su, sv = pu[sel], np.round(pv[sel])
-            bins, inv = np.unique(sv, return_inverse=True)
-            if len(bins) < 3:
+            su, sv = pu[i0:i1], row[i0:i1]
+            starts = np.concatenate(([0], np.flatnonzero(sv[1:] != sv[:-1]) + 1))
+            if len(starts) < 3:
                 continue
-            lefts, rights = np.full(len(bins), np.inf), np.full(len(bins), -np.inf)
-            np.minimum.at(lefts, inv, su)
-            np.maximum.at(rights, inv, su)
-            chord = float(np.median(rights - lefts))
+            bins = sv[starts]
+            lefts = np.minimum.reduceat(su, starts)
+            rights = np.maximum.reduceat(su, starts)
+            chord = _median(rights - lefts)
             if chord > max_chord or chord < 2:
                 continue
             # contour slope at each contact: normal within the friction cone of the closing line
@@ -118,7 +132,7 @@ def geometric_grasps(mask, depth=None, K=None, max_grasps: int = 12, directions:
             antipodal = 1.0 - 0.5 * (slope_l + slope_r) / tan_cone
             central = 1.0 - abs(o - 0.5 * (lo + hi)) / (extent / 2)
             axis_bonus = 1.0 if n_dir == 0 else 0.9 if n_dir == 1 else 0.8
-            mid_u = 0.5 * (np.median(lefts) + np.median(rights))
+            mid_u = 0.5 * (_median(lefts) + _median(rights))
             c = np.array([cx0, cy0]) + mid_u * u + o * v
             if not m[int(round(np.clip(c[1], 0, m.shape[0] - 1))),
                      int(round(np.clip(c[0], 0, m.shape[1] - 1)))]:
