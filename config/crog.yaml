@@ -78,6 +78,7 @@ grasp_executor:
     grasp_depth_share: 0.75
     max_top_slope: 20.0
     occlusion_margin: 0.01
+    palm_margin: 0.005
     complete_mask: true
     place_check: true
     lockstep: false

@@ -210,3 +210,24 @@ def test_a_tilted_top_is_not_squeezed_along_its_slope():
     flat_depth, flat_mask = tilted_box_depth(-0.13, -0.07, -0.03, 0.03, 0.05, 0.0)
     assert check_grasp(pose(-0.1, 0.0, yaw=math.pi / 2),
                        HeightMap(flat_depth, flat_mask, CAMERA, T_WORLD_CAM), GRIP).ok
+
+
+def test_the_palm_never_comes_down_on_a_neighbour_beside_the_fingers():
+    """A tall box beside the closing line, clear of the pads but under the palm: a thin target
+    cannot be held higher, so the grasp is refused; a taller one is held higher up."""
+    tall = box_at(-0.1, 0.028, size=(0.03, 0.022), z_top=0.095)  # y 17..39 mm: the palm's side
+    thin = box_at(-0.1, 0.0, size=(0.03, 0.02), z_top=0.02)
+    r = check([thin, tall], 0, -0.1, 0.0)
+    assert not r.ok and "palm would hit something" in r.reason, r.reason
+    assert check([thin, tall], 0, -0.1, 0.0, config=GraspCheckConfig(palm_margin=-1.0)).ok
+    high = box_at(-0.1, 0.0, size=(0.03, 0.02), z_top=0.06)
+    r = check([high, tall], 0, -0.1, 0.0)
+    assert r.ok, r.reason
+    # fingertips 30 mm below the top would put the palm (60 mm above them) 5 mm into the box
+    # beside: they stop 10 mm higher, palm_margin clear of it
+    assert r.grasp.position[2] == pytest.approx(0.095 + 0.005 - GRIP_FINGER, abs=0.003)
+    alone = check([high], 0, -0.1, 0.0)
+    assert alone.ok and alone.grasp.position[2] == pytest.approx(0.03, abs=0.003)
+
+
+GRIP_FINGER = GraspCheckConfig().finger_length

@@ -293,7 +293,7 @@ def short_mask_scene(cam):
     beside it, and a mask that stops 17 mm short of the box's far side, as a referring mask
     that covers two thirds of its object does."""
     depth, masks = scene_depth(cam, [box_at(-0.1, 0.0, size=(0.05, 0.10)),
-                                     box_at(-0.03, 0.0, size=(0.04, 0.06), z_top=0.09)])
+                                     box_at(-0.03, 0.0, size=(0.04, 0.06), z_top=0.07)])
     x, _ = _world_xy(cam, depth)
     return depth, masks, masks[0] & (x < -0.092)
 

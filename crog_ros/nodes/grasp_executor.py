@@ -146,6 +146,10 @@ def _defaults() -> dict[str, Param]:
         "occlusion_margin": Param(GraspCheckConfig.occlusion_margin, "m; a finger does not go "
                                   "down where a neighbour nearer the camera by more than this "
                                   "hid the view (0: unseen space counts as table)", 0.0, 0.5),
+        "palm_margin": Param(GraspCheckConfig.palm_margin, "m; the gripper's palm and coupling "
+                             "stay this far above everything under them at the grasp (the "
+                             "fingers stop higher when they still reach half-way down the "
+                             "target; < 0: not checked)", -1.0, 0.5),
         "complete_mask": Param(True, "when no grasp passes the 3D check on the mask as given, "
                                "complete it with the depth surfaces it mostly covers and check "
                                "again (a mask short of its object)"),
@@ -203,7 +207,8 @@ class GraspExecutorNode(Node):
                                    quality_weight=float(p["quality_weight"]),
                                    depth_share=float(p["grasp_depth_share"]),
                                    max_top_slope_deg=float(p["max_top_slope"]),
-                                   occlusion_margin=float(p["occlusion_margin"])),
+                                   occlusion_margin=float(p["occlusion_margin"]),
+                                   palm_margin=float(p["palm_margin"])),
             mask_completion=MaskCompletionConfig(enabled=bool(p["complete_mask"])))
         self.kins = {a: ArmKinematics(ur5e.urdf_path(a), ur5e.arm_prefix(a), tip="tool0")
                      for a in self.arms}

@@ -82,6 +82,19 @@ class GraspCheckConfig:
     pad_thickness: float = DEFAULT_GRIPPER.pad_thickness
     pad_width: float = DEFAULT_GRIPPER.pad_width
     finger_length: float = DEFAULT_GRIPPER.finger_length
+    # The gripper's body comes down with the fingers: its palm box (palm_span along the closing
+    # axis, palm_depth across, palm_height tall) starts finger_length above the fingertips and
+    # the coupling cylinder (mount_radius) above it. Everything under them, neighbours and
+    # target, must stay this far below (a neighbour taller than a thin target's height plus
+    # the fingers hit the palm and shoved the target away) [m] (< 0: not checked).
+    palm_margin: float = 0.005
+    # ... when it would, the fingertips stop higher, but at least this far (or half the
+    # target's height) below the target's top [m]
+    min_hold: float = 0.015
+    palm_span: float = DEFAULT_GRIPPER.palm_span
+    palm_depth: float = DEFAULT_GRIPPER.palm_depth
+    palm_height: float = DEFAULT_GRIPPER.palm_length - DEFAULT_GRIPPER.mount_length
+    mount_radius: float = DEFAULT_GRIPPER.mount_radius
     enabled: bool = True  # False: plan the projected grasp as it is (no 3D check)
     min_candidates: int = 3  # fewer feasible network grasps: add geometric ones from the mask
     max_network_candidates: int = 20  # network grasps checked per request
@@ -239,6 +252,7 @@ class GraspCheck:
     reason: str  # why it was rejected ("" when accepted)
     pregrasp_opening: float = math.nan  # the widest opening whose footprints are free [m]
     span: float = math.nan  # contact-to-contact width across the target [m]
+    palm_short: float = 0.0  # rejected for the palm: how much higher the grasp must be [m]
 
     @property
     def ok(self) -> bool:
@@ -301,10 +315,17 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
     # the pads off the target's middle along their width: slide them onto it first, and keep
     # the line as given when the slid one is blocked
     lines = [c0 + shift * n, c0] if shift else [c0]
+    # the palm may hit a neighbour at that depth: the fingers then stop higher, if they still
+    # reach half-way down the target (a lying cylinder's equator) or min_hold
+    highest_tip = top - min(cfg.min_hold, 0.5 * height)
     result = None
     for c in lines:
         r = _check_line(pose, c, axis, s, *closing_line(c, tip), top, tip, hmap, gripper, cfg,
                         opening)
+        if r.palm_short > 0 and tip + r.palm_short <= highest_tip:
+            raised = tip + r.palm_short
+            r = _check_line(pose, c, axis, s, *closing_line(c, raised), top, raised, hmap,
+                            gripper, cfg, opening)
         if r.ok:
             return r
         result = result or r
@@ -356,12 +377,18 @@ def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, hidden, top, tip, hmap,
         if cover < cfg.pad_coverage:
             return GraspCheck(None, 0.0, f"the {side} pad would hold the target over only "
                               f"{cover * 100:.0f} % of its width (a corner or an end)")
+    span = c_right - c_left
+    mid = (c_left + c_right) / 2
+    if cfg.palm_margin >= 0:
+        above = _palm_clearance(hmap, c0 + mid * axis, axis, tip, cfg)
+        if above < cfg.palm_margin:
+            return GraspCheck(None, 0.0, f"the gripper's palm would hit something "
+                              f"{(cfg.palm_margin - above) * 1e3:.0f} mm too high under it",
+                              palm_short=cfg.palm_margin - above)
     slope = _top_slope(s, h_tgt, c_left, c_right)
     if cfg.max_top_slope_deg > 0 and slope > cfg.max_top_slope_deg:
         return GraspCheck(None, 0.0, f"the target's top slopes {slope:.0f} deg along the closing "
                           "line (tilted: the pads would meet slanted faces)")
-    span = c_right - c_left
-    mid = (c_left + c_right) / 2
     inner = (s >= c_left) & (s <= c_right)
     solidity = float(solid[inner].mean()) if inner.any() else 0.0
     score = float(np.mean([
@@ -374,6 +401,16 @@ def _check_line(pose, c0, axis, s, h_all, h_seen, h_tgt, hidden, top, tip, hmap,
     checked = replace(pose, position=position, opening_m=float(span), top_z=top,
                       pregrasp_opening=float(opening))
     return GraspCheck(checked, score, "", opening, float(span))
+
+
+def _palm_clearance(hmap: HeightMap, centre, axis, tip: float, cfg: GraspCheckConfig) -> float:
+    """How far the gripper body at the grasp (fingertips at ``tip``) stays above everything
+    under it [m]: the palm box, then the coupling cylinder above it."""
+    palm_bottom = tip + cfg.finger_length
+    grow = cfg.footprint_margin
+    under_palm = hmap.box_max(centre, axis, cfg.palm_span / 2 + grow, cfg.palm_depth / 2 + grow)
+    under_mount = hmap.region_max(centre, cfg.mount_radius + grow)
+    return min(palm_bottom - under_palm, palm_bottom + cfg.palm_height - under_mount)
 
 
 def _top_slope(s, h_tgt, c_left: float, c_right: float) -> float:

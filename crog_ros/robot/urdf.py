@@ -21,6 +21,9 @@ class GripperSpec:
     finger_length: float = 0.06  # finger base -> fingertip [m]
     pad_thickness: float = 0.012
     pad_width: float = 0.022
+    palm_depth: float = 0.045  # the palm box across the closing axis [m]
+    mount_length: float = 0.05  # tool0 -> palm box: the coupling cylinder's length [m]
+    mount_radius: float = 0.04
     palm_mass: float = 0.8
     finger_mass: float = 0.05
     finger_effort: float = 100.0  # N, per finger
@@ -30,6 +33,11 @@ class GripperSpec:
     def tcp_offset(self) -> float:
         """tool0 -> tcp (fingertip centre) along tool0 z."""
         return self.palm_length + self.finger_length
+
+    @property
+    def palm_span(self) -> float:
+        """The palm box along the closing axis: both open fingers and 5 mm on each side."""
+        return self.stroke + 2 * self.pad_thickness + 0.01
 
 
 DEFAULT_GRIPPER = GripperSpec()
@@ -175,9 +183,9 @@ def ur5e_urdf(prefix: str, gripper: GripperSpec = DEFAULT_GRIPPER) -> str:
 
 def _gripper(p: str, g: GripperSpec) -> str:
     palm = [
-        ("cylinder", (0.04, 0.05), (0, 0, 0.025), (0, 0, 0)),
-        ("box", (g.stroke + 2 * g.pad_thickness + 0.01, 0.045, g.palm_length - 0.05),
-         (0, 0, 0.05 + (g.palm_length - 0.05) / 2), (0, 0, 0)),
+        ("cylinder", (g.mount_radius, g.mount_length), (0, 0, g.mount_length / 2), (0, 0, 0)),
+        ("box", (g.palm_span, g.palm_depth, g.palm_length - g.mount_length),
+         (0, 0, g.mount_length + (g.palm_length - g.mount_length) / 2), (0, 0, 0)),
     ]
     out = _joint(p + "gripper_mount_joint", "fixed", p + "tool0", p + "gripper_base_link")
     out += _link(p + "gripper_base_link", g.palm_mass, palm, "gripper")
