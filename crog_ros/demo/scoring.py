@@ -454,9 +454,9 @@ def render_markdown(report: dict, setups=SETUPS, images: dict | None = None) -> 
     cfg = report.get("config", {})
     if cfg:
         md.append("Run: " + ", ".join(f"`{k}={v}`" for k, v in cfg.items()
-                                       if k in ("trials", "seed", "real_time_factor", "timeout",
-                                                "checkpoint", "oracle_mask", "duration_s",
-                                                "domain_id")))
+                                       if k in ("trials", "seed", "real_time_factor", "lockstep",
+                                                "clean", "timeout", "checkpoint", "oracle_mask",
+                                                "duration_s", "domain_id")))
         md.append("")
     md.append("| " + " | ".join(header) + " |")
     md.append("|" + "|".join(["---"] + ["---:"] * (len(header) - 1)) + "|")
