@@ -104,9 +104,9 @@ def geometric_grasps(mask, depth=None, K=None, max_grasps: int = 12, directions:
         v = np.array([math.sin(a), math.cos(a)])
         # pixels sorted across the closing line: a slice is a contiguous run, and within it
         # the rows (pv rounded) are runs too
-        order = np.argsort(X * v[0] + Y * v[1], kind="stable")
-        pv = (X * v[0] + Y * v[1])[order]
-        pu = (X * u[0] + Y * u[1])[order]
+        across = X * v[0] + Y * v[1]
+        order = np.argsort(across, kind="stable")
+        pv, pu = across[order], (X * u[0] + Y * u[1])[order]
         row = np.round(pv)
         lo, hi = pv[0], pv[-1]
         extent = max(hi - lo, 1e-6)

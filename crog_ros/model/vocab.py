@@ -65,7 +65,8 @@ class Vocabulary:
         return (tokens == 0) | (inside & self._lookup[tokens.clamp(0, len(self._lookup) - 1)])
 
     def known_words(self, tokens: torch.Tensor) -> torch.Tensor:
-        """Per token: part of a word known as a whole (without recorded words: ``known``)."""
+        """Per token: part of a word known as a whole (without recorded words: ``known``).
+        Rows are packed, padding only at the end, as tokenize and collapse_unknown write them."""
         if self.words is None:
             return self.known(tokens)
         out = torch.ones(tokens.shape, dtype=torch.bool)
