@@ -144,6 +144,13 @@ class PinholeCamera:
 
 
 # -------------------------------------------------------------------- rigid transforms
+def touches_border(mask) -> bool:
+    """Whether a boolean image mask reaches the image's outermost rows or columns: the object
+    may go on beyond the view, so its size is unknown."""
+    m = np.asarray(mask, bool)
+    return bool(m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())
+
+
 def _check_T(T) -> np.ndarray:
     t = np.asarray(T, dtype=np.float64)
     if t.shape != (4, 4):

@@ -23,7 +23,9 @@ def test_one_geometric_trial_picks_the_planned_target(tmp_path):
     result = json.loads((tmp_path / "sweep.json").read_text())
     plan = scoring.plan_trials(["isolated"], 1, 0, Catalog.load().categories)[0]
     (trial,) = result["trials"]
-    assert trial["seed"] == plan.seed and trial["mode"] == "isolated"
+    # the demo's scene: the plan's seed, or a fallback when that one has no room to spare
+    assert trial["seed"] in [seed for seed, _ in plan.scene_attempts()]
+    assert trial["mode"] == "isolated"
     assert trial["target"].rsplit("_", 1)[0] == plan.category
     assert trial["outcome"] in ("succeeded", "failed")
     # the request's own rows (here the mask's geometric grasps) come first

@@ -160,3 +160,32 @@ def test_decor_that_stands_out_of_the_body_collides_and_thin_decor_stays_visual(
         top[o.label] = hit[3][2]
     assert top["pear_1"] == pytest.approx(0.033 + 0.030 + 0.022, abs=3e-3)  # the neck's top
     assert top["apple_1"] == pytest.approx(0.070, abs=3e-3)  # the body's: no stem
+
+
+def test_target_room_keeps_the_asked_for_objects_free(builder):
+    """With target_room the objects of the forced category stand on the table with the room
+    clear around them (physics may nudge a neighbour a little) and nothing on top; without it
+    the same request packs them in (the dataset's scenes)."""
+    def tightest(scene):
+        """(smallest gap from a food box's footprint to another's, lowest box's bottom)"""
+        gaps, bottoms = [], []
+        for t in scene.objects:
+            if t.category != "food_box":
+                continue
+            (tx0, ty0, tz0), (tx1, ty1, _) = t.aabb
+            bottoms.append(tz0)
+            for o in scene.objects:
+                if o is not t:
+                    (x0, y0, _), (x1, y1, _) = o.aabb
+                    gaps.append(max(x0 - tx1, tx0 - x1, y0 - ty1, ty0 - y1))
+        return min(gaps), max(bottoms)
+
+    req = dict(seed=3, num_objects=9, mode="cluttered", categories=["food_box"], distractors=2)
+    roomy = builder.build(SceneRequest(**req, target_room=0.04))
+    assert sum(o.category == "food_box" for o in roomy.objects) >= 3
+    gap, highest_bottom = tightest(roomy)
+    assert gap > 0.03 and highest_bottom < 0.005  # all on the table, none on a pile
+    gap, highest_bottom = tightest(builder.build(SceneRequest(**req)))
+    assert gap < 0.0 and highest_bottom > 0.02  # packed: one touches, one lies on another
+    with pytest.raises(ValueError, match="target_room"):
+        builder.build(SceneRequest(**req, target_room=0.5))

@@ -117,6 +117,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="the demo's --seed")
     ap.add_argument("--grasps", choices=("network", "geometric"), default="network")
     ap.add_argument("--checkpoint", default=None, help="default: the shipped model")
+    ap.add_argument("--target-room", type=float, default=scoring.TARGET_ROOM,
+                    help="m of table kept clear around the target category's objects "
+                         "(the demo's --target-room)")
     ap.add_argument("--top-k", type=int, default=5, help="network grasps sent (perception's top_k)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a PickPlaceConfig field, e.g. check.quality_weight=0.2 (repeatable)")
@@ -139,7 +142,8 @@ def main(argv=None) -> int:
         # or no visible target (the demo then finds no expression for it)
         for seed, n in plan.scene_attempts():
             request = SceneRequest(seed=seed, num_objects=n, mode=plan.setup,
-                                   categories=[plan.category], distractors=plan.distractors)
+                                   categories=[plan.category], distractors=plan.distractors,
+                                   target_room=args.target_room)
             try:
                 rec = pick_trial(seed, kins=kins, config=cfg, request=request,
                                  target=plan.category, grasp_source=source,

@@ -264,9 +264,10 @@ class DemoClient(Node):
         return fut.result()
 
     def reset_scene(self, seed: int, num_objects: int, mode: str, categories, distractors: int,
-                    timeout: float = 60.0):
+                    target_room: float = 0.0, timeout: float = 60.0):
         req = ResetScene.Request(seed=int(seed), num_objects=int(num_objects), mode=mode,
-                                 categories=list(categories), distractors=int(distractors))
+                                 categories=list(categories), distractors=int(distractors),
+                                 target_room=float(target_room))
         res = self._call(self.reset_cli, req, timeout)
         return bool(res.success), res.message, truth_objects(res.objects)
 

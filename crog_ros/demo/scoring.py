@@ -19,6 +19,12 @@ import numpy as np
 SETUPS = ("isolated", "cluttered")
 FAMILIES = ("name", "attribute", "relation", "location", "mixed")
 GROUND_IOU = 0.5
+# m of table a trial's scene keeps clear around the objects of the target's category (and
+# nothing rests on them): room for the fingers and the palm to come down beside the target.
+# Without it a third of the cluttered targets are hemmed in or buried, and the executor
+# rightly refuses them (docs/demo_oracle_s16); the paper's trials likewise ask for objects a
+# gripper can reach. 0 gives the dataset's scenes.
+TARGET_ROOM = 0.04
 
 # The paper's seven object columns, mapped onto the catalog categories of sim/catalog.yaml, and
 # its trial counts per column out of 50 (Gazebo table).
@@ -455,7 +461,8 @@ def render_markdown(report: dict, setups=SETUPS, images: dict | None = None) -> 
     if cfg:
         md.append("Run: " + ", ".join(f"`{k}={v}`" for k, v in cfg.items()
                                        if k in ("trials", "seed", "real_time_factor", "lockstep",
-                                                "clean", "timeout", "checkpoint", "oracle_mask",
+                                                "clean", "target_room", "timeout", "checkpoint",
+                                                "oracle_mask",
                                                 "duration_s", "domain_id")))
         md.append("")
     md.append("| " + " | ".join(header) + " |")

@@ -44,6 +44,15 @@ class StartupFailure(RuntimeError):
 PHRASINGS = {"everyday": phrasing.TRAINING, "plain": phrasing.IMPERATIVE}
 
 
+def _room(text: str) -> float:
+    from crog_ros.sim.scene import MAX_TARGET_ROOM
+
+    value = float(text)
+    if not 0.0 <= value <= MAX_TARGET_ROOM:
+        raise argparse.ArgumentTypeError(f"must be in 0..{MAX_TARGET_ROOM} m, got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="table_cleaning", description=__doc__.split("\n\n")[0],
@@ -93,6 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "(nodes/lockstep.py): a rerun of a seed is the same run, decision for "
                          "decision; sensor noise is frozen per scene. With --attach, set the "
                          "arm and grasp_executor nodes' `lockstep` instead")
+    ap.add_argument("--target-room", type=_room, default=S.TARGET_ROOM, metavar="M",
+                    help="m of table each scene keeps clear around the objects of the "
+                         "target's category, with nothing dropped on them (default "
+                         f"{S.TARGET_ROOM}): room for the fingers and palm beside the target. "
+                         "0: packed like the dataset's scenes, where a third of the cluttered "
+                         "targets are hemmed in or buried")
     ap.add_argument("--clean", action="store_true",
                     help="a tidy world: nominal camera and light, ideal colour and depth. "
                          "Default: sim/world.yaml variation and sensor noise, the camera "
@@ -290,13 +305,15 @@ class Demo:
     # -- one trial ------------------------------------------------------------------------
     def prepare(self, plan: S.TrialPlan, rec: S.TrialRecord):
         """Scene + instruction; returns (objects, seg, choice, start stamp) or raises."""
+        from crog_ros.camera import touches_border
         from crog_ros.demo.instructions import choose_instruction, scene_graph
 
         c = self.client
         rng = np.random.default_rng([self.args.seed, plan.run_index, 7])
         last = "no attempt"
         for seed, n in plan.scene_attempts():
-            ok, msg, _ = c.reset_scene(seed, n, plan.setup, [plan.category], plan.distractors)
+            ok, msg, _ = c.reset_scene(seed, n, plan.setup, [plan.category], plan.distractors,
+                                       self.args.target_room)
             if not ok:
                 last = f"reset refused: {msg}"
                 continue
@@ -304,7 +321,10 @@ class Demo:
                 raise RuntimeError("no camera frame after the scene reset")
             objects, seg = c.object_poses(with_segmentation=True)
             graph = scene_graph(objects, seg, self.catalog)
-            choice = choose_instruction(graph, objects, plan.category, plan.families, rng,
+            # the target lies wholly in view: one cut by the image border is refused by the
+            # executor (its size is unknown), which tests the check, not the pick
+            in_view = [o for o in objects if not touches_border(seg == o.uid)]
+            choice = choose_instruction(graph, in_view, plan.category, plan.families, rng,
                                         PHRASINGS[self.args.phrasing])
             if choice is None:
                 last = f"no referring expression for a {plan.category} (seed {seed})"
@@ -471,7 +491,7 @@ class Demo:
         a = self.args
         return {"trials": a.trials, "setups": self.setups, "seed": a.seed, "clean": a.clean,
                 "real_time_factor": a.real_time_factor, "lockstep": bool(a.lockstep),
-                "timeout": a.timeout,
+                "target_room": a.target_room, "timeout": a.timeout,
                 "checkpoint": a.checkpoint or "default", "oracle_mask": bool(a.oracle_mask),
                 "domain_id": self.domain,
                 "node_parameters": self.node_params,

@@ -287,7 +287,8 @@ class ArmNode(Node):
     def _on_reset(self, req, res):
         request = SceneRequest(seed=int(req.seed), num_objects=int(req.num_objects),
                                mode=req.mode or "cluttered", categories=list(req.categories),
-                               distractors=int(req.distractors))
+                               distractors=int(req.distractors),
+                               target_room=float(req.target_room))
 
         def apply():
             for arm in self.robot.arms.values():

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from crog_ros.camera import PinholeCamera
+from crog_ros.camera import PinholeCamera, touches_border
 from crog_ros.grasp_candidates import geometric_grasps
 from crog_ros.robot.errors import TaskError
 from crog_ros.robot.grasp_check import GraspCheck, HeightMap, check_grasp
@@ -76,7 +76,7 @@ def _check_mask(mask) -> np.ndarray | None:
     m = np.asarray(mask, bool)
     if not m.any():
         raise TaskError("mask", "the target mask is empty")
-    if m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any():
+    if touches_border(m):
         raise TaskError("mask", "the target mask touches the image border: the object may "
                         "reach beyond the view, its size and grasp are unknown")
     return m

@@ -25,8 +25,10 @@ SETTLE_CHUNK = 24  # steps between rest checks
 SETTLE_MAX_STEPS = 720  # 3 s of simulated time
 REST_LIN, REST_ANG = 0.005, 0.05  # m/s, rad/s under which a body counts as at rest
 PLACE_TRIES = 200  # isolated mode: rejection sampling
+ROOMY_TRIES_FACTOR = 3  # more tries beside objects with a target_room around them
 CLUTTER_CANDIDATES = 20  # cluttered mode: keep the lowest of these spots
 MAX_PILE = 0.25  # m: highest top of a pile, to stay in view and settle quickly
+MAX_TARGET_ROOM = 0.1  # m: more would leave no cluttered region to speak of
 
 
 @dataclass
@@ -38,6 +40,11 @@ class SceneRequest:
     distractors: extra objects that share the category of an object chosen before them
     (a different instance when the category has one), so that referring needs attributes or
     relations. stack_prob: chance (cluttered mode) that an object is dropped on a flat-topped one.
+    target_room: metres of table kept clear around every object of the forced categories (those
+    of `categories`, `instances` and the distractors: the objects a caller will ask for), and
+    nothing is dropped on them, so that fingers and palm have room to reach down beside them.
+    They are placed first, on the table; the others pack and pile around them as usual. 0 (the
+    dataset's setting) places them like any other object, from the same random stream.
     """
 
     seed: int = 0
@@ -47,6 +54,7 @@ class SceneRequest:
     instances: list[str] = field(default_factory=list)
     distractors: int = 0
     stack_prob: float = 0.25
+    target_room: float = 0.0
 
 
 @dataclass
@@ -106,9 +114,9 @@ class SceneBuilder:
         self._check(request)
         self.clear()
         rng = np.random.default_rng(request.seed)
-        chosen = self._choose(request, rng)
+        chosen, wanted = self._choose(request, rng)
         self._check_capacity(chosen, request.mode)
-        return self._drop(request, self._place(chosen, request, rng))
+        return self._drop(request, self._place(chosen, wanted, request, rng))
 
     def build_fixed(self, placements: list[tuple[str, float, float, float]]) -> Scene:
         """A scene of given objects [(label, x, y, yaw)], each dropped onto the table in its
@@ -144,12 +152,16 @@ class SceneBuilder:
         for label in req.instances:
             self.catalog.instance(label)
         forced = len(req.categories) + len(req.instances) + req.distractors
+        if not 0.0 <= req.target_room <= MAX_TARGET_ROOM:
+            raise ValueError(f"scene request: target_room must be in 0..{MAX_TARGET_ROOM} m, "
+                             f"got {req.target_room}")
         if req.distractors < 0 or forced > req.num_objects:
             raise ValueError(f"scene request: {len(req.categories)} categories + "
                              f"{len(req.instances)} instances + {req.distractors} distractors "
                              f"do not fit in num_objects={req.num_objects}")
 
-    def _choose(self, req: SceneRequest, rng) -> list[Instance]:
+    def _choose(self, req: SceneRequest, rng) -> tuple[list[Instance], set[str]]:
+        """The scene's instances in drop order, and the forced ones' categories."""
         cat = self.catalog
         chosen = [cat.instance(label) for label in req.instances]
         for c in req.categories:
@@ -163,11 +175,12 @@ class SceneBuilder:
             labels = list(cat.category(base).instances)
             fresh = [lab for lab in labels if lab not in used]
             chosen.append(cat.instance(rng.choice(fresh or labels)))
+        wanted = {i.category for i in chosen}
         labels = sorted(cat.instances)
         while len(chosen) < req.num_objects:
             chosen.append(cat.instance(rng.choice(labels)))
         order = rng.permutation(len(chosen))
-        return [chosen[i] for i in order]
+        return [chosen[i] for i in order], wanted
 
     def _check_capacity(self, chosen: list[Instance], mode: str) -> None:
         (x0, x1), (y0, y1) = self.regions[mode]
@@ -179,26 +192,35 @@ class SceneBuilder:
                 f"{mode} workspace holds at most {FILL_LIMIT[mode] * area:.3f} m^2")
 
     # ------------------------------------------------------------------ placing
-    def _place(self, chosen: list[Instance], req: SceneRequest, rng) -> list:
+    def _place(self, chosen: list[Instance], wanted: set[str], req: SceneRequest, rng) -> list:
         """[(instance, (x, y, z), yaw)]: drop poses, each above or clear of the ones before.
 
         Isolated: footprints (yaw-rotated boxes) keep GAP_ISOLATED apart. Cluttered: with
         `stack_prob` right on top of a flat-topped object, else the lowest of
         CLUTTER_CANDIDATES random spots (objects pack before they pile up); a pile never
         exceeds MAX_PILE, and when the cluttered region is full the object spills over into
-        the isolated region around it.
+        the isolated region around it. With `target_room`, the forced categories' objects go
+        first, standing clear of each other by it, and every later footprint keeps it from them.
         """
-        placed, boxes = [], []  # boxes: (xmin, xmax, ymin, ymax, top, flat_top)
-        for inst in chosen:
+        roomy = [i.category in wanted and req.target_room > 0 for i in chosen]
+        if any(roomy):  # stable: the roomy ones first, each group in its drawn order
+            order = sorted(range(len(chosen)), key=lambda k: not roomy[k])
+            chosen, roomy = [chosen[k] for k in order], [roomy[k] for k in order]
+        placed, boxes = [], []  # boxes: (xmin, xmax, ymin, ymax, top, flat_top, room)
+        for inst, is_roomy in zip(chosen, roomy, strict=True):
+            mine_room = req.target_room if is_roomy else 0.0
             flat = [b for b in boxes if b[5]]
             if req.mode == "isolated":
                 plans = [("isolated", None)]
+            elif mine_room:
+                plans = [("cluttered", None), ("isolated", None)]
             else:
                 plans = [("cluttered", None), ("isolated", None)]
                 if flat and rng.random() < req.stack_prob:
                     plans.insert(0, ("cluttered", flat))
+            keep_clear = req.mode == "isolated" or mine_room > 0
             for region, supports in plans:
-                best = self._spot(inst, region, supports, boxes, req.mode == "isolated", rng)
+                best = self._spot(inst, region, supports, boxes, keep_clear, mine_room, rng)
                 if best is not None:
                     break
             else:
@@ -209,17 +231,26 @@ class SceneBuilder:
             z = base + ez / 2 + 0.002
             flat_top = inst.body.shape == "box" or (inst.body.shape == "cylinder"
                                                    and inst.pose == "upright")
-            # deliberate stacks go on low flat-topped objects that stand on the table
-            boxes.append((*mine, z + ez / 2, flat_top and ez < 0.12 and base == 0.0))
+            # deliberate stacks go on low flat-topped objects that stand on the table and
+            # have no room asked around them
+            boxes.append((*mine, z + ez / 2,
+                          flat_top and ez < 0.12 and base == 0.0 and not mine_room, mine_room))
             placed.append((inst, (x, y, z), yaw))
         return placed
 
-    def _spot(self, inst: Instance, region: str, supports, boxes, keep_clear: bool, rng):
-        """(base_z, footprint, x, y, yaw) of the lowest acceptable random spot, or None."""
+    def _spot(self, inst: Instance, region: str, supports, boxes, keep_clear: bool,
+              room: float, rng):
+        """(base_z, footprint, x, y, yaw) of the lowest acceptable random spot, or None.
+        A spot keeps each placed footprint's room (and `room` of its own) clear."""
         (x0, x1), (y0, y1) = self.regions[region]
         ex, ey, ez = inst.rest_extents
-        best = None
-        for _ in range(PLACE_TRIES if keep_clear else CLUTTER_CANDIDATES):
+        best, seen = None, 0
+        # spots inside a room do not count towards the CLUTTER_CANDIDATES compared, and rooms
+        # leave fewer free spots to find
+        roomy = any(b[6] for b in boxes)
+        tries = CLUTTER_CANDIDATES if not (keep_clear or roomy) else PLACE_TRIES * (
+            ROOMY_TRIES_FACTOR if roomy else 1)
+        for _ in range(tries):
             yaw = float(rng.uniform(-math.pi, math.pi))
             c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
             hx, hy = (c * ex + s * ey) / 2, (s * ex + c * ey) / 2
@@ -231,14 +262,19 @@ class SceneBuilder:
                 x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
             mine = (x - hx, x + hx, y - hy, y + hy)
             if keep_clear:
-                if any(_overlap(mine, b, GAP_ISOLATED) for b in boxes):
+                if any(_overlap(mine, b, max(GAP_ISOLATED, b[6], room)) for b in boxes):
                     continue
                 return 0.0, mine, x, y, yaw
+            if roomy and any(b[6] and _overlap(mine, b, b[6]) for b in boxes):
+                continue
             base = max((b[4] for b in boxes if _overlap(mine, b, 0.0)), default=0.0)
             if base + ez <= MAX_PILE and (best is None or base < best[0]):
                 best = (base, mine, x, y, yaw)
                 if supports:
                     break
+            seen += 1
+            if seen == CLUTTER_CANDIDATES:
+                break
         return best
 
     def _spawn(self, inst: Instance, pos, yaw: float) -> int:
