@@ -26,6 +26,8 @@ SETTLE_MAX_STEPS = 720  # 3 s of simulated time
 REST_LIN, REST_ANG = 0.005, 0.05  # m/s, rad/s under which a body counts as at rest
 PLACE_TRIES = 200  # isolated mode: rejection sampling
 ROOMY_TRIES_FACTOR = 3  # more tries beside objects with a target_room around them
+ROOM_REDROPS = 4  # drops after the first when something settled inside a target_room
+ROOM_KEPT = 0.5  # fraction of target_room that must stay free after settling
 CLUTTER_CANDIDATES = 20  # cluttered mode: keep the lowest of these spots
 MAX_PILE = 0.25  # m: highest top of a pile, to stay in view and settle quickly
 MAX_TARGET_ROOM = 0.1  # m: more would leave no cluttered region to speak of
@@ -116,7 +118,20 @@ class SceneBuilder:
         rng = np.random.default_rng(request.seed)
         chosen, wanted = self._choose(request, rng)
         self._check_capacity(chosen, request.mode)
-        return self._drop(request, self._place(chosen, wanted, request, rng))
+        scene = self._drop(request, self._place(chosen, wanted, request, rng))
+        # a neighbour may topple or roll into a room while the scene settles: drop again (the
+        # same objects, the random stream going on) until the rooms hold
+        for _ in range(ROOM_REDROPS):
+            crowded = _crowded(scene, wanted, request.target_room)
+            if not crowded:
+                return scene
+            self.clear()
+            scene = self._drop(request, self._place(chosen, wanted, request, rng))
+        if _crowded(scene, wanted, request.target_room):
+            raise ValueError(f"scene request: no settled scene kept {request.target_room} m "
+                             f"free around the {'/'.join(sorted(wanted))} objects in "
+                             f"{ROOM_REDROPS + 1} drops ({_crowded(scene, wanted, request.target_room)})")
+        return scene
 
     def build_fixed(self, placements: list[tuple[str, float, float, float]]) -> Scene:
         """A scene of given objects [(label, x, y, yaw)], each dropped onto the table in its
@@ -389,6 +404,24 @@ def tight_aabb(shape: str, size, pos, orn) -> tuple[tuple, tuple]:
         half = a * straight + rim
     c = np.asarray(pos)
     return tuple(map(float, c - half)), tuple(map(float, c + half))
+
+
+def _crowded(scene: Scene, wanted: set[str], room: float) -> str:
+    """'' when every object of the `wanted` categories stands on the table with ROOM_KEPT of
+    `room` free around its footprint; else what intrudes on which."""
+    if room <= 0:
+        return ""
+    for t in scene.objects:
+        if t.category not in wanted:
+            continue
+        (tx0, ty0, tz0), (tx1, ty1, _) = t.aabb
+        if tz0 > 0.01:
+            return f"{t.label} does not stand on the table"
+        for o in scene.objects:
+            (x0, y0, _), (x1, y1, _) = o.aabb
+            if o is not t and max(x0 - tx1, tx0 - x1, y0 - ty1, ty0 - y1) < ROOM_KEPT * room:
+                return f"{o.label} beside {t.label}"
+    return ""
 
 
 def _overlap(a, b, gap: float) -> bool:
