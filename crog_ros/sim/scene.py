@@ -118,20 +118,18 @@ class SceneBuilder:
         rng = np.random.default_rng(request.seed)
         chosen, wanted = self._choose(request, rng)
         self._check_capacity(chosen, request.mode)
-        scene = self._drop(request, self._place(chosen, wanted, request, rng))
         # a neighbour may topple or roll into a room while the scene settles: drop again (the
         # same objects, the random stream going on) until the rooms hold
-        for _ in range(ROOM_REDROPS):
+        for drop in range(1 + ROOM_REDROPS):
+            if drop:
+                self.clear()
+            scene = self._drop(request, self._place(chosen, wanted, request, rng))
             crowded = _crowded(scene, wanted, request.target_room)
             if not crowded:
                 return scene
-            self.clear()
-            scene = self._drop(request, self._place(chosen, wanted, request, rng))
-        if _crowded(scene, wanted, request.target_room):
-            raise ValueError(f"scene request: no settled scene kept {request.target_room} m "
-                             f"free around the {'/'.join(sorted(wanted))} objects in "
-                             f"{ROOM_REDROPS + 1} drops ({_crowded(scene, wanted, request.target_room)})")
-        return scene
+        raise ValueError(f"scene request: no settled scene kept {request.target_room} m free "
+                         f"around the {'/'.join(sorted(wanted))} objects in {drop + 1} drops "
+                         f"(last: {crowded})")
 
     def build_fixed(self, placements: list[tuple[str, float, float, float]]) -> Scene:
         """A scene of given objects [(label, x, y, yaw)], each dropped onto the table in its
