@@ -45,12 +45,12 @@ PHRASINGS = {"everyday": phrasing.TRAINING, "plain": phrasing.IMPERATIVE}
 
 
 def _room(text: str) -> float:
-    from crog_ros.sim.scene import MAX_TARGET_ROOM
+    from crog_ros.sim.scene import check_target_room
 
-    value = float(text)
-    if not 0.0 <= value <= MAX_TARGET_ROOM:
-        raise argparse.ArgumentTypeError(f"must be in 0..{MAX_TARGET_ROOM} m, got {value}")
-    return value
+    try:
+        return check_target_room(float(text))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from err
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -165,9 +165,7 @@ class SceneBuilder:
         for label in req.instances:
             self.catalog.instance(label)
         forced = len(req.categories) + len(req.instances) + req.distractors
-        if not 0.0 <= req.target_room <= MAX_TARGET_ROOM:
-            raise ValueError(f"scene request: target_room must be in 0..{MAX_TARGET_ROOM} m, "
-                             f"got {req.target_room}")
+        check_target_room(req.target_room)
         if req.distractors < 0 or forced > req.num_objects:
             raise ValueError(f"scene request: {len(req.categories)} categories + "
                              f"{len(req.instances)} instances + {req.distractors} distractors "
@@ -225,11 +223,9 @@ class SceneBuilder:
             flat = [b for b in boxes if b[5]]
             if req.mode == "isolated":
                 plans = [("isolated", None)]
-            elif mine_room:
-                plans = [("cluttered", None), ("isolated", None)]
             else:
                 plans = [("cluttered", None), ("isolated", None)]
-                if flat and rng.random() < req.stack_prob:
+                if not mine_room and flat and rng.random() < req.stack_prob:
                     plans.insert(0, ("cluttered", flat))
             keep_clear = req.mode == "isolated" or mine_room > 0
             for region, supports in plans:
@@ -261,8 +257,10 @@ class SceneBuilder:
         # spots inside a room do not count towards the CLUTTER_CANDIDATES compared, and rooms
         # leave fewer free spots to find
         roomy = any(b[6] for b in boxes)
-        tries = CLUTTER_CANDIDATES if not (keep_clear or roomy) else PLACE_TRIES * (
-            ROOMY_TRIES_FACTOR if roomy else 1)
+        if keep_clear or roomy:
+            tries = PLACE_TRIES * (ROOMY_TRIES_FACTOR if roomy else 1)
+        else:
+            tries = CLUTTER_CANDIDATES
         for _ in range(tries):
             yaw = float(rng.uniform(-math.pi, math.pi))
             c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
@@ -417,9 +415,17 @@ def _crowded(scene: Scene, wanted: set[str], room: float) -> str:
             return f"{t.label} does not stand on the table"
         for o in scene.objects:
             (x0, y0, _), (x1, y1, _) = o.aabb
-            if o is not t and max(x0 - tx1, tx0 - x1, y0 - ty1, ty0 - y1) < ROOM_KEPT * room:
+            if o is not t and _overlap((tx0, tx1, ty0, ty1), (x0, x1, y0, y1), ROOM_KEPT * room):
                 return f"{o.label} beside {t.label}"
     return ""
+
+
+def check_target_room(room: float) -> float:
+    """`room` when it is a valid SceneRequest.target_room, else ValueError."""
+    if not 0.0 <= room <= MAX_TARGET_ROOM:
+        raise ValueError(f"scene request: target_room must be in 0..{MAX_TARGET_ROOM} m, "
+                         f"got {room}")
+    return room
 
 
 def _overlap(a, b, gap: float) -> bool:
