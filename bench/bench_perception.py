@@ -53,7 +53,7 @@ from crog_ros.model.backends import (  # noqa: E402
 )
 from crog_ros.nodes.common import EVENT_QOS, RELIABLE_QOS  # noqa: E402
 
-STAGES = ("queue", "sync", "conversion", "preprocess", "forward", "selector", "decode",
+STAGES = ("queue", "sync", "conversion", "names", "preprocess", "forward", "selector", "decode",
           "message_build", "publish")
 WARMUP = 2
 PAIR_GAP = 0.3  # s before each paired predict: the node's work after its last answer is done

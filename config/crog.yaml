@@ -35,6 +35,8 @@ perception:
     min_grounding_score: 0.3
     single_object: true
     object_selector: true
+    name_prior: auto
+    name_threshold: 0.55
     max_frame_age: 2.0
     sync_tolerance: 0.02
     publish_overlay: true

@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from crog_ros.timing import stage
+
 log = logging.getLogger(__name__)
 
 MAX_INSTRUCTION_CHARS = 200
@@ -82,9 +84,13 @@ class Perception:
         if dshape is not None and dshape != rgb.shape[:2]:
             raise PerceptionError(f"depth {dshape[1]}x{dshape[0]} does not match colour "
                                   f"{rgb.shape[1]}x{rgb.shape[0]}: register depth to colour")
-        check_object_word(instruction, getattr(self.predictor, "object_words", None))
+        resolve = getattr(self.predictor, "resolve_names", None)
+        with stage(timer, "names"):
+            read, substitutions = resolve(instruction) if resolve else (instruction, [])
+        warnings.extend(s.describe() for s in substitutions)
+        check_object_word(read, getattr(self.predictor, "object_words", None))
         timed = {} if timer is None else {"timer": timer}
-        pred = self.predictor.predict(rgb, instruction, top_k=self.top_k, **timed)
+        pred = self.predictor.predict(rgb, read, top_k=self.top_k, **timed)
         truncated = cut or bool(pred.truncated)
         if truncated:
             raise PerceptionError(f"instruction too long for the model (more than "

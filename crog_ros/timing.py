@@ -1,4 +1,4 @@
-"""Stage timing of one request (perception: conversion, sync, preprocess, forward, selector,
+"""Stage timing of one request (perception: conversion, sync, names, preprocess, forward, selector,
 decode, message build, publish), shared by the node, the predictor and the benchmarks.
 
 Stages may nest (the decode step runs the selector): each stage is charged its own time only,

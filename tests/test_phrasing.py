@@ -218,7 +218,8 @@ def test_evaluate_heldout_phrasing(generated, tmp_path, monkeypatch):
     for ph, swap in (("heldout", True), ("heldout-carriers", False), ("filler", None)):
         out = tmp_path / f"{ph}.json"
         assert main(["evaluate", "--data", str(root), "--split", "train", "--max-samples", "3",
-                     "--phrasing", ph, "--out", str(out), "--threads", "2"]) == 0
+                     "--phrasing", ph, "--out", str(out), "--threads", "2",
+                     "--name-prior", "off"]) == 0
         res = json.loads(out.read_text())
         assert res["phrasing"] == ph and res["samples"] == 3
         assert f"{ph} phrasing" in out.with_suffix(".md").read_text()
@@ -227,3 +228,17 @@ def test_evaluate_heldout_phrasing(generated, tmp_path, monkeypatch):
         held = seen["sentences"].pop(0)
         assert held == [questions[i] for i in idx]
         assert all(h != base.items[i]["question"] for h, i in zip(held, idx, strict=True))
+    # with the name resolver (the default, as in the perception node) the network reads each
+    # held-out sentence as the resolver rewrites it
+    from crog_ros.model.predictor import Predictor
+
+    resolver = Predictor.load(num_threads=2).resolver
+    out = tmp_path / "resolved.json"
+    assert main(["evaluate", "--data", str(root), "--split", "train", "--max-samples", "3",
+                 "--phrasing", "heldout", "--out", str(out), "--threads", "2"]) == 0
+    read = [resolver.resolve(q)[0] for q in heldout_questions(base, 0)]
+    assert seen["sentences"].pop(0) == [read[i] for i in idx]
+    prior = json.loads(out.read_text())["name_prior"]
+    assert prior["threshold"] == 0.55 and prior["sentences"] == 3
+    assert prior["sentences_changed"] == sum(read[i] != heldout_questions(base, 0)[i]
+                                             for i in idx)

@@ -59,7 +59,7 @@ def network_grasps(checkpoint: str | None, top_k: int):
     the ground-truth mask (as `table_cleaning --oracle-mask` does)."""
     from crog_ros.model.predictor import Predictor
 
-    predictor = Predictor.load(checkpoint, use_selector=False)
+    predictor = Predictor.load(checkpoint, use_selector=False, name_prior="off")
 
     def source(rgb, depth, mask, obj):
         return predictor.grasps_on_mask(rgb, f"pick the {obj.category.replace('_', ' ')}",

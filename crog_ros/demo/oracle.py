@@ -26,7 +26,7 @@ class OraclePerception:
         from crog_ros.model.predictor import Predictor
 
         self.client, self.top_k = client, int(top_k)
-        self.predictor = Predictor.load(checkpoint or None, use_selector=False)
+        self.predictor = Predictor.load(checkpoint or None, use_selector=False, name_prior="off")
         self.mask_pub = client.create_publisher(Image, "/crog/mask", RELIABLE_QOS)
         self.grasp_pub = client.create_publisher(ReferringGrasp, "/crog/grasps", EVENT_QOS)
 

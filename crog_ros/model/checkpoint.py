@@ -10,6 +10,7 @@ Layout (format 2)::
      "vocabulary_words": [[token ids of one whole word seen in training], ...] | None
                          (optional: without it each token is judged on its own),
      "object_words": [words naming the training catalog's objects] | None,
+     "object_names": [the training catalog's category and everyday names] | None (optional),
      "state_dtype": "float32" | "float16",
      "data_recipe": {...}, "metrics": {...}, "epoch": int, "created": iso time,
      "optimizer": {...} (optional, training checkpoints only), "train_state": {...} (optional)}
@@ -62,10 +63,12 @@ def _state(module: torch.nn.Module, half: bool) -> dict:
 def save_checkpoint(path, model: torch.nn.Module, cfg: CROGConfig, *, data_recipe=None,
                     metrics=None, epoch: int | None = None, optimizer=None, train_state=None,
                     half: bool = False, selector: torch.nn.Module | None = None,
-                    vocabulary=None, object_words=None) -> Path:
+                    vocabulary=None, object_words=None, object_names=None) -> Path:
     """Write atomically (tmp file + rename). ``half`` stores floating tensors as float16.
     ``vocabulary``: a ``Vocabulary`` or a list of token ids (None = not recorded);
-    ``object_words``: the words that name objects of the training catalog."""
+    ``object_words``: the words of the training catalog's object names (instances included);
+    ``object_names``: its category and everyday names, which model/names.py maps a person's
+    own names onto."""
     model = getattr(model, "module", model)
     words = None
     if vocabulary is not None and not isinstance(vocabulary, list):
@@ -81,6 +84,7 @@ def save_checkpoint(path, model: torch.nn.Module, cfg: CROGConfig, *, data_recip
         "vocabulary": vocabulary,
         "vocabulary_words": words,
         "object_words": list(object_words) if object_words is not None else None,
+        "object_names": list(object_names) if object_names is not None else None,
         "state_dtype": "float16" if half else "float32",
         "data_recipe": data_recipe or {},
         "metrics": metrics or {},

@@ -102,22 +102,24 @@ def words_of(text: str) -> list[str]:
     return re.findall(r"[a-z]+", text.lower())
 
 
-def catalog_object_words(catalog) -> list[str]:
-    """Every word that names an object of ``catalog`` (a ``crog_ros.sim.catalog.Catalog``):
-    category names and their paraphrases / everyday names, instance names."""
-    words: set[str] = set()
+def catalog_object_names(catalog, instances: bool = True) -> list[str]:
+    """Every name of an object of ``catalog`` (a ``crog_ros.sim.catalog.Catalog``): category
+    names and their paraphrases / everyday names, and (``instances``) instance names."""
+    names: set[str] = set()
     for cat in catalog.categories.values():
-        for name in (cat.name.replace("_", " "), *cat.names, *cat.everyday_names):
-            words.update(words_of(name))
-    for inst in catalog.instances.values():
-        for name in inst.names:
-            words.update(words_of(name))
-    return sorted(words)
+        names.update((cat.name.replace("_", " "), *cat.names, *cat.everyday_names))
+    for inst in catalog.instances.values() if instances else ():
+        names.update(inst.names)
+    return sorted(names)
 
 
-def object_words_for(data=None) -> list[str]:
-    """Object words of the catalog a dataset was generated with (its card names it), or of the
-    built-in catalog."""
+def catalog_object_words(catalog) -> list[str]:
+    """Every word of :func:`catalog_object_names`."""
+    return sorted({w for name in catalog_object_names(catalog) for w in words_of(name)})
+
+
+def catalog_for(data=None):
+    """The catalog a dataset was generated with (its card names it), or the built-in one."""
     from crog_ros.sim.catalog import Catalog
 
     path = None
@@ -130,6 +132,6 @@ def object_words_for(data=None) -> list[str]:
     try:
         catalog = Catalog.load(path) if path and Path(path).is_file() else Catalog.load()
     except (OSError, ValueError) as err:
-        log.warning("object words: %s; using the built-in catalog", err)
+        log.warning("training catalog: %s; using the built-in catalog", err)
         catalog = Catalog.load()
-    return catalog_object_words(catalog)
+    return catalog

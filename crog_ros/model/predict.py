@@ -28,6 +28,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_backend_arguments(p)
     p.add_argument("--no-selector", action="store_true",
                    help="decode without the checkpoint's object selector (the network alone)")
+    p.add_argument("--name-prior", default="auto", metavar="auto|off|DIR",
+                   help="sentence encoder that reads names the model never learned as its "
+                        "catalog's (model/names.py)")
     p.set_defaults(func=run)
     return p
 
@@ -52,14 +55,17 @@ def run(args) -> int:
                              f"{rgb.shape[1]}x{rgb.shape[0]}")
     pred = Predictor.load(args.checkpoint, device=args.device, num_threads=args.threads,
                           use_selector=not args.no_selector, backend=args.backend,
-                          exported=args.exported, interop_threads=args.interop_threads)
+                          exported=args.exported, interop_threads=args.interop_threads,
+                          name_prior=args.name_prior)
+    read, substitutions = pred.resolve_names(args.text)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = pred.predict(rgb, args.text, top_k=args.top_k)
+        res = pred.predict(rgb, read, top_k=args.top_k)
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     out = {
-        "text": res.text,
+        "text": args.text,
+        "read_as": [s.describe() for s in substitutions],
         "backend": args.backend,
         "mask_area": int(res.mask.sum()),
         "grounding_score": round(float(res.score), 4),

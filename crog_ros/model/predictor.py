@@ -28,7 +28,10 @@ makes the answer ambiguous (``Prediction.matches``), and the perception layer re
 instead of guessing.
 
 Words outside the checkpoint's training vocabulary are mapped to the unknown token before the
-network and the selector read the text (model/vocab.py).
+network and the selector read the text (model/vocab.py). Before that, callers that take a
+person's words (the perception layer, `crog predict`, `crog evaluate`) pass them through
+``resolve_names``: a name the network never learned ("teacup") becomes the closest name of its
+training catalog ("coffee cup"), judged by a pretrained sentence encoder (model/names.py).
 
 The forward pass runs on the backend chosen at load (``backend``: torch, onnxruntime, openvino;
 model/backends.py); everything else is this module's code for all of them. ``predict(...,
@@ -50,6 +53,7 @@ from crog_ros.timing import StageTimer, stage
 
 from .backends import Network, TorchNetwork, set_torch_threads
 from .config import CROGConfig
+from .names import DEFAULT_THRESHOLD, NameResolver, Substitution
 from .selector import ObjectSelector, select_object
 from .tokenizer import TruncationWarning, tokenize_with_flags
 from .transforms import (
@@ -80,6 +84,24 @@ class Prediction:
     @property
     def ambiguous(self) -> bool:
         return len(self.matches) > 1
+
+
+def training_names(ckpt: dict, object_words) -> list[str]:
+    """The names the name resolver maps onto: the category and everyday names of the catalog a
+    checkpoint was trained on (instance names are left out: "corn flakes" means one box, a
+    person's "cornflakes" may mean any cereal box). Recorded in the checkpoint, else the
+    built-in catalog's when its words are the recorded ones (checkpoints before names were
+    recorded), else the recorded words themselves."""
+    if ckpt.get("object_names"):
+        return list(ckpt["object_names"])
+    from crog_ros.sim.catalog import Catalog
+
+    from .datasets import catalog_object_names, catalog_object_words
+
+    builtin = Catalog.load()
+    if set(catalog_object_words(builtin)) == set(object_words or ()):
+        return catalog_object_names(builtin, instances=False)
+    return sorted(object_words or ())
 
 
 def default_checkpoint_path() -> Path:
@@ -217,7 +239,8 @@ class Predictor:
     def __init__(self, model, cfg: CROGConfig, checkpoint: dict | None = None, device="cpu",
                  num_threads: int | None = None, single_object: bool = True,
                  use_selector: bool = True, selector: ObjectSelector | None = None,
-                 vocabulary: Vocabulary | None = None, network: Network | None = None):
+                 vocabulary: Vocabulary | None = None, network: Network | None = None,
+                 resolver: NameResolver | None = None):
         if num_threads:
             torch.set_num_threads(int(num_threads))
         self.device = torch.device(device)
@@ -230,6 +253,7 @@ class Predictor:
         use = use_selector and cfg.decode.object_selector
         self.selector = selector.eval() if (selector is not None and use) else None
         self.vocabulary = vocabulary
+        self.resolver = resolver
         self.object_words = set((checkpoint or {}).get("object_words") or ()) or None
         self.checkpoint_meta = {k: v for k, v in (checkpoint or {}).items()
                                 if k not in ("state_dict", "selector_state", "optimizer",
@@ -246,19 +270,26 @@ class Predictor:
     def load(cls, path=None, device="cpu", num_threads: int | None = None,
              single_object: bool = True, use_selector: bool = True,
              backend: str = "torch", exported=None,
-             interop_threads: int | None = None) -> Predictor:
+             interop_threads: int | None = None, name_prior: str | None = "auto",
+             name_threshold: float = DEFAULT_THRESHOLD) -> Predictor:
         """``backend`` runs the forward pass (model/backends.py). This API defaults to eager
         torch (any checkpoint, nothing exported); the node, `crog predict` and `crog evaluate`
         default to ``DEFAULT_BACKEND``. ``exported``: its ONNX file
         for onnxruntime / openvino (None = the export cache, exported on first use).
         ``num_threads`` / ``interop_threads``: torch's intra-/inter-op threads, and the
-        backend's own (ONNX Runtime intra/inter, OpenVINO inference threads)."""
+        backend's own (ONNX Runtime intra/inter, OpenVINO inference threads).
+        ``name_prior`` / ``name_threshold``: the name resolver's sentence encoder ("auto",
+        "off" or a directory) and similarity threshold (model/names.py: build_resolver)."""
+        from crog_ros.sim.catalog import Catalog
+
         from .backends import load_network
         from .checkpoint import (
             model_from_checkpoint,
             selector_from_checkpoint,
             vocabulary_from_checkpoint,
         )
+        from .datasets import catalog_object_words
+        from .names import build_resolver
 
         path = default_checkpoint_path() if path is None else Path(path)
         if not Path(path).is_file():
@@ -276,13 +307,17 @@ class Predictor:
                    selector=selector_from_checkpoint(ckpt),
                    vocabulary=vocabulary_from_checkpoint(ckpt), network=network)
         if pred.object_words is None:  # format 1: the built-in catalog it was trained on
-            from crog_ros.sim.catalog import Catalog
-
-            from .datasets import catalog_object_words
-
             pred.object_words = set(catalog_object_words(Catalog.load()))
+        pred.resolver = build_resolver(pred.vocabulary, training_names(ckpt, pred.object_words),
+                                       name_prior, name_threshold)
         pred.path = Path(path)
         return pred
+
+    def resolve_names(self, text: str) -> tuple[str, list[Substitution]]:
+        """``text`` with the names the network never learned replaced by its training
+        catalog's closest names, and what was replaced (model/names.py); unchanged without a
+        resolver."""
+        return (text, []) if self.resolver is None else self.resolver.resolve(text)
 
     def _affine(self, h: int, w: int):
         key = (h, w)

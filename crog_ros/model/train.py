@@ -45,7 +45,14 @@ import torch.distributed as dist
 from .checkpoint import load_checkpoint, load_weights_strict, save_checkpoint, update_checkpoint
 from .config import CROGConfig, apply_overrides
 from .crog import CROG, count_parameters
-from .datasets import data_recipe, fit_context_classes, object_words_for, open_split
+from .datasets import (
+    catalog_for,
+    catalog_object_names,
+    catalog_object_words,
+    data_recipe,
+    fit_context_classes,
+    open_split,
+)
 from .loss import crog_loss
 from .presets import DEFAULT_PRESET, get_preset, preset_names
 from .transforms import (
@@ -242,7 +249,7 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     opt = torch.optim.Adam(groups, lr=rc.lr, weight_decay=rc.weight_decay, fused=True)
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
     vocabulary = Vocabulary.from_tokens(train_ds.tokens)
-    object_words = object_words_for(data)
+    catalog = catalog_for(data)
 
     common = dict(num_workers=workers, collate_fn=CROGTrainDataset.collate,
                   persistent_workers=workers > 0, pin_memory=D.device.type == "cuda")
@@ -310,7 +317,8 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
               "precision": "bf16 autocast" if cpu_bf16 else ("amp" if use_amp else "float32"),
               "command": " ".join(sys.argv), "stages": ["network"] + (
                   ["selector"] if rc.selector_epochs > 0 else [])}
-    ckpt_extra = dict(vocabulary=vocabulary, object_words=object_words)
+    ckpt_extra = dict(vocabulary=vocabulary, object_words=catalog_object_words(catalog),
+                      object_names=catalog_object_names(catalog, instances=False))
     prior_elapsed = float(state.get("elapsed_s", 0.0))
     t_run = time.time()
     stop = out_of_time = False

@@ -83,6 +83,13 @@ class Vocabulary:
         mapped = torch.where(self.known_words(tokens), tokens, torch.full_like(tokens, UNK_ID))
         return collapse_unknown(mapped)
 
+    def knows(self, text: str) -> bool:
+        """Every word of ``text`` is known, as ``map`` judges words."""
+        ids = get_tokenizer().encode(text)
+        if not ids:
+            return True
+        return bool(self.known_words(torch.tensor([ids])).all())
+
     def unknown_words(self, tokens: torch.Tensor) -> int:
         """How many unknown runs ``map`` will replace (for logs and tests)."""
         unk = ~self.known_words(tokens)
