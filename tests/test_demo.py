@@ -85,6 +85,31 @@ def test_oracle_mask_run_hands_the_true_mask_to_the_executor(ros, tmp_path):
     assert "execution alone" in (report_dir / "report.md").read_text()
 
 
+@pytest.mark.skipif(bool(_missing()), reason=f"demo needs the arm node and the shipped default "
+                                              f"checkpoint; missing: {_missing()}")
+def test_a_lockstep_run_repeats_exactly(ros, tmp_path):
+    """`--lockstep`: the same seed run twice by two fresh systems (the real perception,
+    executor and arm processes over DDS) gives the same trials: the same answers, phases,
+    outcomes and reasons, the same simulated time and the target where the first run left it.
+    Only the wall time may differ."""
+    logs = []
+    for run in ("first", "second"):
+        report_dir = tmp_path / run
+        proc = ros.start([str(BIN / "table_cleaning"), "--lockstep", "--trials", "1",
+                          "--setups", "cluttered", "--timeout", "120", "--seed", "4",
+                          "--no-images", "--startup-timeout", "180", "--report",
+                          str(report_dir), "--domain-id", str(ros.domain_id)],
+                         cwd=str(tmp_path))
+        rc, _, _ = ros.wait(proc, timeout=600)
+        assert rc == 0, f"{run} run failed (rc {rc}):\n{ros.log(proc)[-6000:]}"
+        report = json.loads((report_dir / "report.json").read_text())
+        logs.append([{k: v for k, v in t.items() if k != "wall_s"}
+                     for t in report["trial_log"]])
+        assert report["config"]["lockstep"] is True
+    assert len(logs[0]) == 1 and logs[0][0]["phases"], logs[0]
+    assert logs[0] == logs[1]
+
+
 def test_cli_help_lists_the_options():
     from crog_ros.demo.table_cleaning import build_parser
 

@@ -71,18 +71,24 @@ def test_known_words_fillers_and_destinations_stay_as_they_are(predictor):
 def test_resolver_rules_with_a_toy_encoder():
     """Spans, the threshold, the known-words rule and overlaps, with vectors set by hand."""
     vectors = {"tin": [1, 0, 0], "food": [0, 1, 0], "mug": [0, 0, 1], "tinned food": [0.9, 0.3, 0],
-               "tinned": [0.6, 0.2, 0.77], "zzz": [0.5, 0.5, 0.7], "mug zzz": [0, 0.2, 0.98]}
+               "tinned": [0.6, 0.2, 0.77], "zzz": [0.5, 0.5, 0.7], "mug zzz": [0, 0.2, 0.98],
+               "yyy": [0.1, 0, 0.99], "yyy mug": [0, 0.1, 0.99]}
 
     class Toy:
         def encode(self, texts):
             v = np.array([vectors[t] for t in texts], np.float32)
             return v / np.linalg.norm(v, axis=1, keepdims=True)
 
-    r = NameResolver(["tin", "food", "mug"], lambda w: w not in ("tinned", "zzz"), Toy(), 0.8)
+    r = NameResolver(["tin", "food", "mug"], lambda w: w not in ("tinned", "zzz", "yyy"), Toy(),
+                     0.8)
     read, subs = r.resolve("grab the tinned food")  # the compound beats "food" alone -> "tin"
     assert read == "grab the tin" and subs[0].said == "tinned food"
     # "mug zzz" is closest to "mug", which "mug" alone says better: left alone; "zzz" < 0.8
     assert r.resolve("the mug zzz") == ("the mug zzz", [])
+    # "yyy" alone reads as "mug", but "yyy mug" is a mug already: "yyy" modifies it, stays
+    assert r.resolve("the yyy mug") == ("the yyy mug", [])
+    read, subs = r.resolve("the yyy")
+    assert read == "the mug" and [s.said for s in subs] == ["yyy"]
     with pytest.raises(ValueError, match="threshold"):
         NameResolver(["tin"], lambda w: True, Toy(), 0.0)
 
