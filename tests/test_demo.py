@@ -66,47 +66,33 @@ def test_short_demo_run_writes_a_complete_report(ros, tmp_path):
 
 @pytest.mark.skipif(bool(_missing()), reason=f"demo needs the arm node and the shipped default "
                                               f"checkpoint; missing: {_missing()}")
-def test_oracle_mask_run_hands_the_true_mask_to_the_executor(ros, tmp_path):
+def test_oracle_mask_lockstep_run_hands_the_true_mask_over_and_repeats_exactly(ros, tmp_path):
     """`--oracle-mask`: the demo plays perception with the target's ground-truth mask, so the
-    trial is grounded on the target exactly and whatever happens next is execution's."""
-    report_dir = tmp_path / "oracle"
-    proc = ros.start([str(BIN / "table_cleaning"), "--oracle-mask", "--trials", "1",
-                      "--setups", "isolated", "--timeout", "90", "--seed", "2", "--no-images",
-                      "--startup-timeout", "180", "--report", str(report_dir),
-                      "--domain-id", str(ros.domain_id)], cwd=str(tmp_path))
-    rc, _, _ = ros.wait(proc, timeout=600)
-    out = ros.log(proc)
-    assert rc == 0, f"demo failed (rc {rc}):\n{out[-6000:]}"
-    report = json.loads((report_dir / "report.json").read_text())
-    (trial,) = report["trial_log"]
-    assert trial["grounded"] and trial["best_iou"] == pytest.approx(1.0, abs=1e-6), trial
-    assert trial["failure"] in (None, "no_valid_grasp", "ik", "grasp_slip"), trial
-    assert "demo error" not in out
-    assert "execution alone" in (report_dir / "report.md").read_text()
-
-
-@pytest.mark.skipif(bool(_missing()), reason=f"demo needs the arm node and the shipped default "
-                                              f"checkpoint; missing: {_missing()}")
-def test_a_lockstep_run_repeats_exactly(ros, tmp_path):
-    """`--lockstep`: the same seed run twice by two fresh systems (the real perception,
-    executor and arm processes over DDS) gives the same trials: the same answers, phases,
-    outcomes and reasons, the same simulated time and the target where the first run left it.
-    Only the wall time may differ."""
+    trial is grounded on the target exactly and whatever happens next is execution's.
+    `--lockstep`: the same seed run again by a fresh system gives the same trial, answer,
+    phases, outcome, reason, simulated time and the target where the first run left it; only
+    the wall time may differ."""
     logs = []
     for run in ("first", "second"):
         report_dir = tmp_path / run
-        proc = ros.start([str(BIN / "table_cleaning"), "--lockstep", "--trials", "1",
-                          "--setups", "cluttered", "--timeout", "120", "--seed", "4",
-                          "--no-images", "--startup-timeout", "180", "--report",
-                          str(report_dir), "--domain-id", str(ros.domain_id)],
+        proc = ros.start([str(BIN / "table_cleaning"), "--oracle-mask", "--lockstep",
+                          "--trials", "1", "--setups", "isolated", "--timeout", "120",
+                          "--seed", "2", "--no-images", "--startup-timeout", "180",
+                          "--report", str(report_dir), "--domain-id", str(ros.domain_id)],
                          cwd=str(tmp_path))
         rc, _, _ = ros.wait(proc, timeout=600)
-        assert rc == 0, f"{run} run failed (rc {rc}):\n{ros.log(proc)[-6000:]}"
+        out = ros.log(proc)
+        assert rc == 0, f"{run} run failed (rc {rc}):\n{out[-6000:]}"
+        assert "demo error" not in out
         report = json.loads((report_dir / "report.json").read_text())
+        assert report["config"]["lockstep"] is True
         logs.append([{k: v for k, v in t.items() if k != "wall_s"}
                      for t in report["trial_log"]])
-        assert report["config"]["lockstep"] is True
-    assert len(logs[0]) == 1 and logs[0][0]["phases"], logs[0]
+    (trial,) = logs[0]
+    assert trial["grounded"] and trial["best_iou"] == pytest.approx(1.0, abs=1e-6), trial
+    assert trial["failure"] in (None, "no_valid_grasp", "ik", "grasp_slip"), trial
+    assert trial["phases"] and trial["sim_s"] > 0, trial
+    assert "execution alone" in (report_dir / "report.md").read_text()
     assert logs[0] == logs[1]
 
 

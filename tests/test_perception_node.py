@@ -168,9 +168,10 @@ def test_mask_and_grasp_on_the_target_of_a_generated_scene(perception):
         v = {kv.key: kv.value for kv in t.values}
         stages = {k: float(x) for k, x in v.items() if k.endswith("_ms")
                   and not k.startswith("after_") and k != "total_ms"}
-        assert set(stages) == {f"{s}_ms" for s in ("queue", "sync", "conversion", "preprocess",
-                                                     "forward", "selector", "decode",
-                                                     "message_build", "publish")}, stages
+        assert set(stages) == {f"{s}_ms" for s in ("queue", "sync", "conversion", "names",
+                                                     "preprocess", "forward", "selector",
+                                                     "decode", "message_build", "publish")
+                               }, stages
         total = float(v["total_ms"])
         assert min(stages.values()) >= 0 and stages["forward_ms"] > 0
         assert 0.5 * total <= sum(stages.values()) <= total + 0.01, (stages, total)
@@ -187,6 +188,22 @@ def test_over_long_or_objectless_instruction_is_refused_with_a_reason(perception
                           "too long"), ("hello there, how are you", "no known object word")):
         mine, final = ask(c, text)
         assert final.phase == TaskStatus.FAILED and reason in final.reason, final.reason
+
+
+def test_a_name_the_model_never_learned_is_read_as_its_own_and_logged(perception):
+    """"torchlight" is no word of the training vocabulary; the node reads it as the catalog's
+    "torch" (model/names.py), finds the flashlight and says so in its log."""
+    c = perception
+    rgb, depth, cam, seg, graph = render_scenes([310], instances=("flashlight_1",))[0]
+    (torch_light,) = [n for n in graph.referable if n.category == "flashlight"]
+    c.camera.publish(rgb=rgb, depth=depth, camera=cam)
+    n_masks = len(c.masks)
+    _, final = ask(c, "hand me the torchlight, please")
+    assert final.phase == TaskStatus.PERCEIVED, final.reason
+    c.spin_until(lambda: len(c.masks) > n_masks, 10, "the mask")
+    mask = np.frombuffer(bytes(c.masks[-1].data), np.uint8).reshape(480, 640) > 0
+    assert mask_iou(mask, seg == torch_light.uid) >= 0.5
+    c.spin_until(lambda: "read 'torchlight' as 'torch'" in c.log(), 10, "the log line")
 
 
 def test_a_file_that_is_not_a_checkpoint_stops_the_node_with_one_line(tmp_path, ros):
