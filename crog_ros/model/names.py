@@ -22,13 +22,16 @@ training catalog in their place before the network sees the text:
 4. the most similar (span, name) pair is replaced, the spans it overlaps are dropped, and so
    on until none is left.
 
+``build_resolver`` leaves out of the targets the names made only of words the training
+sentences use around the object ("can", as in "can you"): see ``carrier_words``.
+
 An instruction whose words are all known is returned unchanged, so expressions in the training
 vocabulary read exactly as before. Words that are not names stay far from every catalog name
 (fillers, carrier verbs), below the threshold, and go on to the unknown token.
 
-``DEFAULT_THRESHOLD`` (0.55) was set on a list of our own (tests/test_names.py: synonyms that
-neither the catalog nor the held-out phrasing file holds, and words that must not become
-names); the model card gives the figures.
+``DEFAULT_THRESHOLD`` (0.55) and the rules were set on a list of my own: synonyms that neither
+the catalog nor the held-out phrasing file holds, and words that must not become names
+(models/README.md lists it and gives the figures; tests/test_names.py keeps part of it).
 """
 from __future__ import annotations
 
