@@ -84,9 +84,8 @@ class Perception:
         if dshape is not None and dshape != rgb.shape[:2]:
             raise PerceptionError(f"depth {dshape[1]}x{dshape[0]} does not match colour "
                                   f"{rgb.shape[1]}x{rgb.shape[0]}: register depth to colour")
-        resolve = getattr(self.predictor, "resolve_names", None)
         with stage(timer, "names"):
-            read, substitutions = resolve(instruction) if resolve else (instruction, [])
+            read, substitutions = self.predictor.resolve_names(instruction)
         warnings.extend(s.describe() for s in substitutions)
         check_object_word(read, getattr(self.predictor, "object_words", None))
         timed = {} if timer is None else {"timer": timer}

@@ -127,6 +127,9 @@ class _Predictor:
         self.answer = dict(matches=matches, score=score, cut=cut)
         self.calls = 0
 
+    def resolve_names(self, text):
+        return text, []
+
     def predict(self, rgb, text, top_k=5):
         from crog_ros.model.predictor import Prediction
 

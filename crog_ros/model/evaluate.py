@@ -305,7 +305,7 @@ def resolve_sentences(ds, cfg, ckpt, vocabulary, prior, threshold) -> dict:
     from .predictor import training_names
     from .tokenizer import tokenize_with_flags
 
-    resolver = build_resolver(vocabulary, training_names(ckpt, ckpt.get("object_words")),
+    resolver = build_resolver(vocabulary, lambda: training_names(ckpt, ckpt.get("object_words")),
                               prior, threshold)
     if resolver is None:
         return {"encoder": "off"}

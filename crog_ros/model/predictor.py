@@ -308,7 +308,8 @@ class Predictor:
                    vocabulary=vocabulary_from_checkpoint(ckpt), network=network)
         if pred.object_words is None:  # format 1: the built-in catalog it was trained on
             pred.object_words = set(catalog_object_words(Catalog.load()))
-        pred.resolver = build_resolver(pred.vocabulary, training_names(ckpt, pred.object_words),
+        pred.resolver = build_resolver(pred.vocabulary,
+                                       lambda: training_names(ckpt, pred.object_words),
                                        name_prior, name_threshold)
         pred.path = Path(path)
         return pred

@@ -12,7 +12,7 @@ The encoder is all-MiniLM-L6-v2 (a 6-layer, 384-wide BERT trained for sentence s
 sentence-transformers dependency, which this module does not need). Any directory holding the
 same three files of a BERT encoder works (``SentenceEncoder.load(path)``). The forward pass
 below is BERT's (post-LayerNorm, exact GELU) with sentence-transformers' mean pooling and L2
-normalisation; tests/test_sentence_encoder.py pins its embeddings.
+normalisation; tests/test_names.py pins its token ids and embeddings.
 """
 from __future__ import annotations
 
