@@ -123,7 +123,8 @@ class HeightMap:
         H, W = np.shape(depth)
         u0, v0, u1, v1 = roi if roi is not None else (0, 0, W, H)
         u0, v0, u1, v1 = max(0, int(u0)), max(0, int(v0)), min(W, int(u1)), min(H, int(v1))
-        d = np.asarray(depth, np.float64)[v0:v1:s, u0:u1:s]
+        depth = np.asarray(depth)
+        d = depth[v0:v1:s, u0:u1:s].astype(np.float64)
         v, u = np.mgrid[v0:v1:s, u0:u1:s]
         valid = np.isfinite(d) & (d >= min_depth) & (d <= max_depth)
         tgt = (np.asarray(mask, bool)[v0:v1:s, u0:u1:s] if mask is not None
@@ -131,8 +132,8 @@ class HeightMap:
         self.has_mask = mask is not None
         T = np.asarray(T_world_cam, float)
         # kept (not copied) for the occlusion test of unseen cells
-        self._view = (np.asarray(depth, np.float64), None if mask is None else
-                      np.asarray(mask, bool), camera, invert_transform(T), min_depth, max_depth)
+        self._view = (depth, None if mask is None else np.asarray(mask, bool), camera,
+                      invert_transform(T), min_depth, max_depth)
         pts = transform_points(T, camera.back_project(u[valid], v[valid], d[valid]))
         pts = pts.reshape(-1, 3)
         on = tgt[valid]
@@ -153,9 +154,11 @@ class HeightMap:
                                                             d[iv[gaps], iu[gaps]]))
             pts = np.concatenate([pts, extra.reshape(-1, 3)])
             on = np.concatenate([on, np.ones(len(extra), bool)])
-        self.origin = pts[:, :2].min(axis=0) if len(pts) else np.zeros(2)
+        # per column: a reduction over axis 0 of an (N, 2) view is several times slower
+        self.origin = (np.array([pts[:, 0].min(), pts[:, 1].min()]) if len(pts)
+                       else np.zeros(2))
         ij = np.floor((pts[:, :2] - self.origin) / self.cell).astype(int)
-        self.shape = tuple(ij.max(axis=0) + 1) if len(pts) else (1, 1)
+        self.shape = (int(ij[:, 0].max()) + 1, int(ij[:, 1].max()) + 1) if len(pts) else (1, 1)
         flat = ij[:, 0] * self.shape[1] + ij[:, 1]
         size = self.shape[0] * self.shape[1]
         seen = np.full(size, -np.inf)
@@ -164,32 +167,36 @@ class HeightMap:
         np.maximum.at(target, flat[on], pts[on, 2])
         seen, target = seen.reshape(self.shape), target.reshape(self.shape)
         self.seen = np.isfinite(seen)
-        self.seen_heights = seen  # -inf where nothing was seen
         k = max(1, 2 * int(math.ceil(cfg.fill_radius / self.cell - 1e-9)) + 1)
-        filled = maximum_filter(seen, size=k, mode="constant", cval=-np.inf)
-        self.heights = np.where(self.seen, seen, np.maximum(filled, self.table_z))
-        self.heights[~np.isfinite(self.heights)] = self.table_z
-        self.target = target  # -inf where no target pixel was seen
+        filled = (maximum_filter(seen, size=k, mode="constant", cval=-np.inf) if k > 1
+                  else seen)
+        heights = np.where(self.seen, seen, np.maximum(filled, self.table_z))
+        heights[~np.isfinite(heights)] = self.table_z
         self.target_top = float(np.max(target)) if np.isfinite(target).any() else math.nan
+        # The maps with a one-cell border that holds what lies outside them (table, nothing
+        # seen, no target): a lookup clips its cell into the border instead of masking.
+        self._heights = np.pad(heights, 1, constant_values=self.table_z).ravel()
+        self._seen_heights = np.pad(seen, 1, constant_values=-np.inf).ravel()  # -inf: unseen
+        self._target = np.pad(target, 1, constant_values=-np.inf).ravel()  # -inf: not target
+        self._inside = np.pad(np.ones(self.shape, bool), 1, constant_values=False).ravel()
+        self._last_cell = np.array(self.shape) + 1
 
-    def _cells(self, xy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        ij = np.floor((np.asarray(xy, float) - self.origin) / self.cell).astype(int)
-        inside = np.all((ij >= 0) & (ij < np.array(self.shape)), axis=-1)
-        ij = np.clip(ij, 0, np.array(self.shape) - 1)
-        return ij[..., 0], ij[..., 1], inside
+    def cells(self, xy) -> np.ndarray:
+        """Flat index of world xy (..., 2) into the bordered maps (one lookup for several)."""
+        ij = np.floor((np.asarray(xy, float) - self.origin) / self.cell).astype(int) + 1
+        np.clip(ij, 0, self._last_cell, out=ij)
+        return ij[..., 0] * (self.shape[1] + 2) + ij[..., 1]
 
-    def height_at(self, xy, seen_only: bool = False) -> np.ndarray:
+    def height_at(self, xy, seen_only: bool = False, cells=None) -> np.ndarray:
         """Surface height at world xy (..., 2); the table outside the seen region. Unseen
-        cells (shadows) near seen ones take their height, or -inf with ``seen_only``."""
-        i, j, inside = self._cells(xy)
-        if seen_only:
-            return np.where(inside, self.seen_heights[i, j], -np.inf)
-        return np.where(inside, self.heights[i, j], self.table_z)
+        cells (shadows) near seen ones take their height, or -inf with ``seen_only``.
+        ``cells``: the xy's `cells` when already looked up."""
+        k = self.cells(xy) if cells is None else cells
+        return (self._seen_heights if seen_only else self._heights)[k]
 
-    def target_at(self, xy) -> np.ndarray:
+    def target_at(self, xy, cells=None) -> np.ndarray:
         """Target surface height at xy, -inf where the target was not seen."""
-        i, j, inside = self._cells(xy)
-        return np.where(inside, self.target[i, j], -np.inf)
+        return self._target[self.cells(xy) if cells is None else cells]
 
     def box_max(self, centre, axis, half_along: float, half_across: float,
                 exclude_target: bool = False) -> float:
@@ -216,7 +223,7 @@ class HeightMap:
         H, W = depth.shape
         inside = ((uv[..., 0] >= 0) & (uv[..., 0] < W) & (uv[..., 1] >= 0) & (uv[..., 1] < H))
         u, v = np.clip(uv[..., 0], 0, W - 1), np.clip(uv[..., 1], 0, H - 1)
-        seen = depth[v, u]
+        seen = depth[v, u].astype(np.float64)
         hidden = inside & np.isfinite(seen) & (seen >= lo) & (seen <= hi) & (
             seen < pts[..., 2] - margin)
         if mask is not None:
@@ -225,7 +232,7 @@ class HeightMap:
 
     def covers(self, xy) -> np.ndarray:
         """True where world xy (..., 2) lies inside the mapped region."""
-        return self._cells(xy)[2]
+        return self._inside[self.cells(xy)]
 
     def region_max(self, centre, radius: float, exclude_target: bool = False) -> float:
         """Highest surface within `radius` of world xy `centre` (the target left out: it is
@@ -241,8 +248,8 @@ class HeightMap:
 
     def obstacle_top(self) -> float:
         """Highest surface anywhere in the map outside the target."""
-        h = np.where(np.isfinite(self.target), self.table_z, self.heights)
-        return float(h.max())
+        h = np.where(np.isfinite(self._target), self.table_z, self._heights)
+        return float(h[self._inside].max())
 
 
 @dataclass
@@ -284,9 +291,10 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
         they touch (seen only), and the target's; with the fingertip height ``tip``, also
         where a neighbour hid the space above it from the camera."""
         pts = c + s[:, None, None] * axis + across[None, :, None] * n  # (S, A, 2)
-        seen = hmap.height_at(pts, seen_only=True)
+        cells = hmap.cells(pts)
+        seen = hmap.height_at(pts, seen_only=True, cells=cells)
         h_seen = seen.max(axis=1)
-        h_tgt = hmap.target_at(pts).max(axis=1)
+        h_tgt = hmap.target_at(pts, cells).max(axis=1)
         if not hmap.has_mask:  # without a mask, whatever stands on the table under the jaws
             h_tgt = np.where(h_seen > table_z + cfg.min_material, h_seen, -np.inf)
         hidden = np.zeros(len(s), bool)
@@ -297,7 +305,7 @@ def check_grasp(pose: GraspPose3D, hmap: HeightMap, gripper: GripperGeometry,
             at[unseen] = hmap.hidden_by_neighbour(np.column_stack([pts[unseen], z]),
                                                   cfg.occlusion_margin)
             hidden = at.any(axis=1)
-        return hmap.height_at(pts).max(axis=1), h_seen, h_tgt, hidden
+        return hmap.height_at(pts, cells=cells).max(axis=1), h_seen, h_tgt, hidden
 
     h_tgt = closing_line(c0)[2]
     between = np.abs(s) <= gripper.stroke / 2

@@ -83,12 +83,12 @@ def robust_grasp_depth(depth, mask, grasp_rect, min_depth: float = 0.1, max_dept
     Falls back to the whole rectangle when the mask has no valid depth there; 0, NaN and values
     outside [min_depth, max_depth] are invalid.
     """
-    depth = np.asarray(depth, dtype=np.float64)
+    depth = np.asarray(depth)
     g = _as_grasp(grasp_rect)
     rows, cols = rasterise_rect(g.as_rect(), depth.shape)
     if rows.size == 0:
         raise GraspProjectionError("grasp rectangle covers no pixel of the image")
-    d = depth[rows, cols]
+    d = depth[rows, cols].astype(np.float64)  # the rectangle's pixels, not the whole image
     valid = np.isfinite(d) & (d >= min_depth) & (d <= max_depth)
     if mask is not None:
         in_mask = np.asarray(mask, bool)[rows, cols] & valid

@@ -158,21 +158,24 @@ class ArmKinematics:
         return np.clip(np.vstack([jitter, rand]), self.low, self.high)
 
     def _solve(self, targets: np.ndarray, configs: np.ndarray, iterations: int) -> np.ndarray:
-        """pk solve of (m,4,4) targets from (R,6) starts -> (m, R, 6) last iterates."""
+        """pk solve of (m,4,4) targets from (m,R,6) starts (each target its own) -> (m, R, 6)
+        last iterates."""
         c = self.config
         init = torch.as_tensor(configs, dtype=c.dtype)
-        solver = self._solvers.get(len(configs))
+        starts = configs.shape[1]
+        solver = self._solvers.get(starts)
         if solver is None:
-            solver = self._solvers[len(configs)] = pk.PseudoInverseIK(
+            solver = self._solvers[starts] = pk.PseudoInverseIK(
                 self.chain, pos_tolerance=c.pos_tolerance, rot_tolerance=c.rot_tolerance,
-                retry_configs=init,
+                retry_configs=init[0],
                 max_iterations=c.max_iterations, lr=c.lr, early_stopping_any_converged=True,
                 early_stopping_no_improvement="all",
                 # Limits are met by 2 pi wrapping in wrap_near (every joint spans >= 2 pi);
                 # pk's clamp-and-refine pass would cost 10 more iterations per solve.
                 enforce_joint_limits=False)
         solver.initial_config, solver.max_iterations = init, iterations
-        with torch.no_grad():
+        # inference mode skips autograd's version counting: a fifth off each solve, same numbers
+        with torch.inference_mode():
             sol = solver.solve(pk.Transform3d(matrix=torch.as_tensor(targets, dtype=c.dtype)))
         return sol.solutions.numpy()
 
@@ -200,26 +203,31 @@ class ArmKinematics:
 
     def candidates(self, targets: np.ndarray, q_seed) -> list[np.ndarray]:
         """Every converged IK answer (K_i, 6) per base-frame target (M,4,4), FK-checked and in
-        limits, from batched solves started at `q_seed` (empty when none converged)."""
+        limits, from batched solves started at `q_seed`: one (6,) for all targets or one per
+        target (M, 6); empty when none converged. A target's answers do not depend on the
+        others in the batch (pk freezes each problem's solution once it converges)."""
         targets = np.asarray(targets, float).reshape(-1, 4, 4)
-        q_seed = np.clip(np.asarray(q_seed, float), self.low, self.high)
-        out = [np.empty((0, q_seed.size)) for _ in targets]
+        seeds = np.broadcast_to(np.asarray(q_seed, float),
+                                (len(targets), len(self.joint_names)))
+        seeds = np.clip(seeds, self.low, self.high)
+        out = [np.empty((0, seeds.shape[1])) for _ in targets]
         self.last_errors = [(math.inf, math.inf)] * len(targets)
         reach = np.linalg.norm(targets[:, :3, 3] - self._shoulder, axis=1)
         todo = np.flatnonzero(reach <= self.max_reach)
-        if todo.size == 0:
-            return out
         # Stage 1: the seed alone, so its branch wins (with several starts pk stops at the
         # first to converge, which may be a random one). Stage 2 only for the targets left.
-        stages = ((q_seed[None], self.config.seed_iterations),
-                  (self._retry_configs(q_seed), self.config.max_iterations))
-        for configs, iterations in stages:
-            qs = self._solve(targets[todo], configs, iterations)
-            for row, i in enumerate(todo):
-                self._accept(qs[row], targets[i], q_seed, i, out)
-            todo = np.array([i for i in todo if len(out[i]) == 0], dtype=int)
+        for stage in (1, 2):
             if todo.size == 0:
                 break
+            if stage == 1:
+                configs, iterations = seeds[todo][:, None], self.config.seed_iterations
+            else:
+                configs = np.stack([self._retry_configs(seeds[i]) for i in todo])
+                iterations = self.config.max_iterations
+            qs = self._solve(targets[todo], configs, iterations)
+            for row, i in enumerate(todo):
+                self._accept(qs[row], targets[i], seeds[i], i, out)
+            todo = np.array([i for i in todo if len(out[i]) == 0], dtype=int)
         return out
 
     def _accept(self, qs: np.ndarray, target: np.ndarray, q_seed, i: int, out: list) -> None:
