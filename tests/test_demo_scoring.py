@@ -399,3 +399,22 @@ def test_scene_graph_from_ground_truth_matches_the_simulator():
     assert choice.family in S.FAMILIES
     assert choose_instruction(ours, truth, "no_such_category", S.FAMILIES,
                               np.random.default_rng(0)) is None
+
+
+def test_trial_phases_are_in_causal_order_whatever_order_the_topics_delivered():
+    """The executor's "planning" often arrives before perception's "perceived" (two
+    publishers); the recorded phases put perception first, each node in its own order, so a
+    lockstep rerun records the same list."""
+    from crog_ros.demo.client import EXECUTOR, PERCEPTION, Outcome, Status
+
+    def status(node, phase):
+        return Status("r1", "the mug", phase, node, "left", "", 0.0)
+
+    arrived = [status(PERCEPTION, "received"), status(EXECUTOR, "planning"),
+               status(PERCEPTION, "perceived"), status(EXECUTOR, "executing"),
+               status(EXECUTOR, "succeeded")]
+    out = Outcome("r1", arrived, terminal=arrived[-1])
+    assert out.phases == ["perception:received", "perception:perceived",
+                          "grasp_executor:planning", "grasp_executor:executing",
+                          "grasp_executor:succeeded"]
+    assert out.last_phase == "succeeded"

@@ -231,3 +231,26 @@ def test_the_palm_never_comes_down_on_a_neighbour_beside_the_fingers():
 
 
 GRIP_FINGER = GraspCheckConfig().finger_length
+
+
+def test_height_map_lookups_inside_and_outside_the_mapped_region():
+    """On the box: its top and the target's; beyond the map in every direction:
+    the table, nothing seen, no target, not covered."""
+    depth, masks = scene_depth(CAMERA, [box_at(-0.1, 0.0, size=(0.05, 0.10), z_top=0.06)])
+    hmap = HeightMap(depth, masks[0], CAMERA, T_WORLD_CAM, table_z=0.0)
+    on_box = np.array([[-0.1, 0.0], [-0.09, 0.03]])
+    np.testing.assert_allclose(hmap.height_at(on_box), 0.06, atol=0.002)
+    np.testing.assert_allclose(hmap.target_at(on_box), 0.06, atol=0.002)
+    assert hmap.covers(on_box).all()
+    beside = np.array([[-0.02, 0.0]])  # seen table, off the target
+    assert abs(hmap.height_at(beside)[0]) < 0.002 and hmap.target_at(beside)[0] == -np.inf
+    far = np.array([[5.0, 0.0], [-5.0, 0.0], [0.0, 5.0], [0.0, -5.0]])
+    assert not hmap.covers(far).any()
+    assert (hmap.height_at(far) == 0.0).all()
+    assert (hmap.height_at(far, seen_only=True) == -np.inf).all()
+    assert (hmap.target_at(far) == -np.inf).all()
+    # one lookup serves all three maps
+    cells = hmap.cells(np.vstack([on_box, far]))
+    np.testing.assert_array_equal(hmap.height_at(None, cells=cells),
+                                  hmap.height_at(np.vstack([on_box, far])))
+    assert hmap.obstacle_top() < 0.01  # only the target stands on this table

@@ -222,6 +222,27 @@ def test_ik_batch_and_tcp_chain():
                                atol=1e-6)
 
 
+def test_ik_batch_with_a_seed_per_target_answers_as_separate_solves(kin):
+    """One batch, each target from its own seed (a place from the current joints and from the
+    lift's): the answers are those of solving each alone, because pk freezes a problem's
+    solution once it converges and the others go on."""
+    rng = np.random.default_rng(6)
+    q_true = np.clip(ur5e.HOME + rng.normal(0, 0.6, (5, 6)), -3, 3)
+    targets = kin.fk(q_true)
+    seeds = q_true + rng.normal(0, 0.3, q_true.shape)
+    seeds[2] = ur5e.HOME  # a far seed: more iterations than the others
+    together = kin.candidates(targets, seeds)
+    for T, seed, answers in zip(targets, seeds, together, strict=True):
+        (alone,) = kin.candidates(T[None], seed)
+        assert len(answers) == len(alone) > 0
+        np.testing.assert_allclose(answers, alone, atol=1e-9)
+    # one seed for all is the same as that seed given to each
+    shared = kin.candidates(targets, ur5e.HOME)
+    each = kin.candidates(targets, np.tile(ur5e.HOME, (5, 1)))
+    for a, b in zip(shared, each, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_numpy_fk_jacobian_and_frames_equal_pytorch_kinematics(kin):
     import torch
 

@@ -68,7 +68,11 @@ class Outcome:
 
     @property
     def phases(self) -> list[str]:
-        return [f"{s.node}:{s.phase}" for s in self.statuses]
+        """``node:phase`` in causal order: perception's statuses, then the executor's (it acts
+        on perception's answer), each node's in the order it sent them. Arrival order across
+        the two topics is a race (the executor's "planning" often overtakes "perceived")."""
+        ordered = sorted(self.statuses, key=lambda s: s.node != PERCEPTION)  # stable
+        return [f"{s.node}:{s.phase}" for s in ordered]
 
     @property
     def arm(self) -> str:

@@ -140,9 +140,12 @@ class HeightMap:
         if robot is not None and len(robot) and len(pts):
             # the arms are in view too: drop what lies on them (they are not obstacles here,
             # and the planner checks them from their joints)
-            high = np.flatnonzero(pts[:, 2] > self.table_z + cfg.min_material)
-            dist, _ = cKDTree(np.asarray(robot, float)).query(
-                pts[high], distance_upper_bound=cfg.robot_radius)
+            robot = np.asarray(robot, float)
+            r = cfg.robot_radius
+            high = np.flatnonzero((pts[:, 2] > self.table_z + cfg.min_material)
+                                  & np.all((pts >= robot.min(axis=0) - r)
+                                           & (pts <= robot.max(axis=0) + r), axis=1))
+            dist, _ = cKDTree(robot).query(pts[high], distance_upper_bound=r)
             keep = np.ones(len(pts), bool)
             keep[high[np.isfinite(dist)]] = False
             pts, on = pts[keep], on[keep]
@@ -184,7 +187,7 @@ class HeightMap:
     def cells(self, xy) -> np.ndarray:
         """Flat index of world xy (..., 2) into the bordered maps (one lookup for several)."""
         ij = np.floor((np.asarray(xy, float) - self.origin) / self.cell).astype(int) + 1
-        np.clip(ij, 0, self._last_cell, out=ij)
+        np.minimum(np.maximum(ij, 0, out=ij), self._last_cell, out=ij)  # (np.clip's checks cost)
         return ij[..., 0] * (self.shape[1] + 2) + ij[..., 1]
 
     def height_at(self, xy, seen_only: bool = False, cells=None) -> np.ndarray:

@@ -180,21 +180,22 @@ class ArmKinematics:
         return sol.solutions.numpy()
 
     def _polish(self, qs: np.ndarray, target: np.ndarray) -> np.ndarray:
-        """A few undamped Newton steps: pk stops as soon as the error is under the acceptance
-        tolerance (0.1-1 mm); quadratic convergence makes that ~1e-12 m in two steps."""
+        """A few undamped Newton steps from (N, 6) joints to one target (4, 4) or one each
+        (N, 4, 4): pk stops as soon as the error is under the acceptance tolerance (0.1-1 mm);
+        quadratic convergence makes that ~1e-12 m in two steps."""
         qs = np.where(np.isfinite(qs), qs, 0.0)
         for _ in range(self.config.polish_iterations):
             J, T = self._np.jacobian(qs)
-            dx = np.concatenate([target[:3, 3] - T[:, :3, 3],
-                                 rotation_vector(target[:3, :3] @ T[:, :3, :3].transpose(0, 2, 1))],
-                                axis=1)
+            dx = np.concatenate([target[..., :3, 3] - T[:, :3, 3],
+                                 rotation_vector(target[..., :3, :3]
+                                                 @ T[:, :3, :3].transpose(0, 2, 1))], axis=1)
             JJt = J @ J.transpose(0, 2, 1) + 1e-9 * np.eye(6)
             qs = qs + (J.transpose(0, 2, 1) @ np.linalg.solve(JJt, dx[..., None]))[..., 0]
         return qs
 
     def wrap_near(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:
-        """Same FK, joints shifted by multiples of 2 pi into the limits and, where the limits
-        allow, to the nearest of `reference`."""
+        """Same FK, joints (..., 6) shifted by multiples of 2 pi into the limits and, where the
+        limits allow, to the nearest of `reference`."""
         centre = (self.low + self.high) / 2
         q = q + 2 * math.pi * np.round((centre - q) / (2 * math.pi))
         shifted = q + 2 * math.pi * np.round((reference - q) / (2 * math.pi))
@@ -225,25 +226,31 @@ class ArmKinematics:
                 configs = np.stack([self._retry_configs(seeds[i]) for i in todo])
                 iterations = self.config.max_iterations
             qs = self._solve(targets[todo], configs, iterations)
-            for row, i in enumerate(todo):
-                self._accept(qs[row], targets[i], seeds[i], i, out)
+            self._accept(qs, targets[todo], seeds[todo], todo, out)
             todo = np.array([i for i in todo if len(out[i]) == 0], dtype=int)
         return out
 
-    def _accept(self, qs: np.ndarray, target: np.ndarray, q_seed, i: int, out: list) -> None:
-        """Polish, FK re-check, limits and finiteness of a solve's iterates; keep the good ones."""
-        q = np.array([self.wrap_near(c, q_seed) for c in self._polish(qs, target)])
+    def _accept(self, qs: np.ndarray, targets: np.ndarray, seeds: np.ndarray, index,
+                out: list) -> None:
+        """Polish, FK re-check, limits and finiteness of a solve's iterates (m, R, 6) for
+        targets (m, 4, 4) (all in one batch); keep the good ones in ``out[index[row]]``."""
+        m, R, n = qs.shape
+        T_goal = np.repeat(targets, R, axis=0)
+        q = self.wrap_near(self._polish(qs.reshape(-1, n), T_goal), np.repeat(seeds, R, axis=0))
         T = self.fk(q)
-        err_pos = np.linalg.norm(T[:, :3, 3] - target[:3, 3], axis=1)
-        err_rot = rotation_error(T[:, :3, :3], target[:3, :3])
+        err_pos = np.linalg.norm(T[:, :3, 3] - T_goal[:, :3, 3], axis=1)
+        err_rot = rotation_error(T[:, :3, :3], T_goal[:, :3, :3])
         ok = (err_pos <= self.config.pos_tolerance) & (err_rot <= self.config.rot_tolerance)
         ok &= np.all((q >= self.low - 1e-9) & (q <= self.high + 1e-9), axis=1)
         ok &= np.all(np.isfinite(q), axis=1)
-        out[i] = q[ok]
-        if np.isfinite(err_pos).any():
-            best = int(np.nanargmin(err_pos + 0.1 * err_rot))
-            if err_pos[best] < self.last_errors[i][0]:
-                self.last_errors[i] = (float(err_pos[best]), float(err_rot[best]))
+        q, ok = q.reshape(m, R, n), ok.reshape(m, R)
+        err_pos, err_rot = err_pos.reshape(m, R), err_rot.reshape(m, R)
+        for row, i in enumerate(index):
+            out[i] = q[row][ok[row]]
+            if np.isfinite(err_pos[row]).any():
+                best = int(np.nanargmin(err_pos[row] + 0.1 * err_rot[row]))
+                if err_pos[row, best] < self.last_errors[i][0]:
+                    self.last_errors[i] = (float(err_pos[row, best]), float(err_rot[row, best]))
 
     def select(self, candidates: np.ndarray, reference, target: np.ndarray | None = None
                ) -> IKResult:
@@ -251,7 +258,7 @@ class ArmKinematics:
         reference = np.asarray(reference, float)
         if len(candidates) == 0:
             return self._failure(target)
-        q = np.array([self.wrap_near(c, reference) for c in candidates])
+        q = self.wrap_near(np.asarray(candidates, float), reference)
         best = q[int(np.argmin(np.linalg.norm(q - reference, axis=1)))]
         if target is None:
             return IKResult(best, True, math.nan, math.nan)

@@ -225,14 +225,10 @@ class _Planner:
         except TrajectoryError as err:
             raise PlanningError(f"{name}: {err}") from err
 
-    def solve(self, cand, target, reference, name, jump_check, reseeded=None) -> np.ndarray:
-        """The answer among ``cand`` closest to ``reference``; when there is none, or it jumps
-        to another branch, the closer one solved from ``reference`` itself (``reseeded``: its
-        candidates when already solved)."""
+    def solve(self, cand, target, reference, name, jump_check) -> np.ndarray:
         r = self.kin.select(cand, reference, target)
         if not r.converged or (jump_check and np.abs(r.q - reference).max() > self.cfg.branch_jump):
-            r2 = (self.kin.ik(target, reference) if reseeded is None  # from the previous waypoint
-                  else self.kin.select(reseeded, reference, target))
+            r2 = self.kin.ik(target, reference)  # re-seed from the previous waypoint
             if r2.converged and (not r.converged or np.linalg.norm(r2.q - reference)
                                  < np.linalg.norm(r.q - reference)):
                 r = r2
@@ -297,11 +293,10 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
         "place": top_down_pose([container[0], container[1], place_z], yaw),
     }
     targets = {k: P.tool0_target(T) for k, T in poses.items()}
-    # The pick's waypoints in one IK batch from the current joints, each answer closest to the
-    # previous waypoint. The place is solved from the current joints too and, in the same
-    # batch, from the lift's: that answer is taken when the first is more than branch_jump
-    # from the lift's (another branch of the arm), as it mostly is.
-    order = ("pregrasp", "grasp", "lift")
+    # All four waypoints in one IK batch from the current joints, each answer closest to the
+    # previous waypoint. A place answer more than branch_jump from the lift's (another branch
+    # of the arm) is solved again seeded from the lift.
+    order = ("pregrasp", "grasp", "lift", "place")
     cands = dict(zip(order, kin.candidates(np.array([targets[k] for k in order]), q_current),
                      strict=True))
     q = {"current": q_current}
@@ -309,10 +304,6 @@ def plan_pick_place(kin: ArmKinematics, q_current, grasp: GraspPose3D, container
     for name in order:
         q[name] = ref = P.solve(cands[name], targets[name], ref, name,
                                 jump_check=name != "pregrasp")
-    place_here, place_from_lift = kin.candidates(np.array([targets["place"]] * 2),
-                                                 np.array([q_current, q["lift"]]))
-    q["place"] = P.solve(place_here, targets["place"], q["lift"], "place", jump_check=True,
-                         reseeded=place_from_lift)
     q["home"] = np.asarray(cfg.home, float)
     P.check_heights(np.array([q[k] for k in ("pregrasp", "grasp", "lift", "place")]), "waypoints")
 
