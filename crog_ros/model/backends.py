@@ -285,6 +285,10 @@ def load_network(backend: str, model: torch.nn.Module, ckpt: dict, exported=None
     check_backend(backend)
     if backend == "torch":
         return TorchNetwork(model)
+    if getattr(model, "prior", None) is not None:
+        raise BackendError(f"backend {backend!r}: the exported network has no input for the "
+                           "language prior (model.language_prior, experimental); use backend "
+                           "torch")
     missing = backend_missing(backend)
     if missing:
         raise BackendError(missing)

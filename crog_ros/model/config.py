@@ -58,6 +58,9 @@ class ModelConfig:
     instance_classes: int = 0
     instance_prior: bool = False  # the same at instance level (needs category_prior)
     spatial_prior: bool = False  # anchor head + where pixels lie in the target/anchor mass
+    # a frozen pretrained sentence encoder's vector of the instruction added to the sentence
+    # state (crog_ros.model.language_prior)
+    language_prior: bool = False
     # text -> kernel initial weight std (None = PyTorch default, as CRIS); small = maps start ~0
     kernel_init_std: float | None = None
     # qua/wid decoded through a sigmoid (and trained through one); False = clamp(raw, 0, 1),

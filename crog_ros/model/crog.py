@@ -23,6 +23,7 @@ from torch import nn
 from .clip import CLIP
 from .config import CROGConfig
 from .context import MATCH_MAPS, SceneContext
+from .language_prior import LanguagePrior
 
 MAP_NAMES = ("mask", "qua", "sin", "cos", "wid")
 
@@ -309,11 +310,15 @@ class CROG(nn.Module):
         if m.kernel_init_std is not None:
             nn.init.normal_(self.proj.txt.weight, std=m.kernel_init_std)
             nn.init.zeros_(self.proj.txt.bias)
+        # last, and drawing no random numbers: the other modules start as without it
+        self.prior = LanguagePrior(m.embed_dim) if m.language_prior else None
 
     def forward(self, image: torch.Tensor, tokens: torch.Tensor,
-                image_index: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                image_index: torch.Tensor | None = None,
+                prior: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         """image (Bi, 3, S, S), tokens (B, L); ``image_index`` (B,) picks each expression's image
-        row (default: row b for expression b), so a shared image is encoded once.
+        row (default: row b for expression b), so a shared image is encoded once; ``prior``
+        (B, 384): the instructions' sentence vectors, for a network with a language prior.
 
         Returns the stride-4 maps (``MAP_NAMES``); in eval mode also the add-ons' stride-8
         match maps (``MATCH_MAPS``), in training mode their logits for the loss
@@ -327,6 +332,8 @@ class CROG(nn.Module):
                          for group in per_image]
         feats, skips = per_image[0], per_image[1] or None
         words, state = self.backbone.encode_text(tokens)
+        if self.prior is not None:
+            state = self.prior(state, prior)
         context = self.context(dict(zip(pixels, per_image[2], strict=True)), state)
         fq = self.neck(feats, state)
         if self.decoder is not None:

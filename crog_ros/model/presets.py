@@ -9,7 +9,9 @@ Ablation switches (any preset, ``crog train --set``): ``model.use_decoder`` (Fal
 contrastive": no vision-language decoder), ``model.use_grasp`` (False = mask-only projector,
 BCE only), ``model.use_pretrained_clip`` (False = random init, "w/o CLIP"), and one switch per
 add-on: ``model.category_prior``, ``model.instance_prior``, ``model.spatial_prior``,
-``recipe.selector_epochs=0`` (no object selector).
+``recipe.selector_epochs=0`` (no object selector). Experimental, in no preset:
+``model.language_prior`` (a frozen sentence encoder's vector of the instruction added to the
+sentence state, model/language_prior.py; torch backend only).
 """
 from __future__ import annotations
 

@@ -53,6 +53,7 @@ from .datasets import (
     fit_context_classes,
     open_split,
 )
+from .language_prior import prior_for, shared_vectors
 from .loss import crog_loss
 from .presets import DEFAULT_PRESET, get_preset, preset_names
 from .transforms import (
@@ -250,6 +251,10 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
     vocabulary = Vocabulary.from_tokens(train_ds.tokens)
     catalog = catalog_for(data)
+    if cfg.model.language_prior:  # every sentence's vector before the clock starts
+        shared_vectors().warm(list(train_ds.sentences)
+                              + (list(val_ds.sentences) if val_ds is not None else []),
+                              progress=progress and D.main)
 
     common = dict(num_workers=workers, collate_fn=CROGTrainDataset.collate,
                   persistent_workers=workers > 0, pin_memory=D.device.type == "cuda")
@@ -351,9 +356,11 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             for key in ("semantic", "target_class", "anchor_class", "instances",
                         "target_instance"):
                 tg[key] = batch[key].to(D.device, non_blocking=True)
+            prior = prior_for(model, batch["sentence"])  # the sentence as written
             with torch.autocast(D.device.type, enabled=use_amp or cpu_bf16,
                                 dtype=torch.bfloat16 if cpu_bf16 else None):
-                outputs = net(img, toks, batch["image_index"].to(D.device))
+                outputs = net(img, toks, batch["image_index"].to(D.device),
+                              None if prior is None else prior.to(D.device))
             if cpu_bf16:
                 outputs = {k: v.float() for k, v in outputs.items()}
             loss, parts = crog_loss(outputs, tg, cfg)

@@ -342,6 +342,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             "anchor_class": int(self.anchor_class[i]),
             "instances": torch.from_numpy(self.instances[self.image_of[i]]),
             "target_instance": int(self.target_instance[i]),
+            "sentence": self.sentences[i],
         }
 
     def gt_mask(self, i: int) -> np.ndarray:
@@ -375,6 +376,7 @@ class CROGTrainDataset(torch.utils.data.Dataset):
             "instances": torch.stack(instances),
             "target_instance": torch.tensor([it["target_instance"] for it in items],
                                             dtype=torch.long),
+            "sentence": [it.get("sentence", "") for it in items],
         }
 
 
