@@ -356,7 +356,8 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
             for key in ("semantic", "target_class", "anchor_class", "instances",
                         "target_instance"):
                 tg[key] = batch[key].to(D.device, non_blocking=True)
-            prior = prior_for(model, batch["sentence"])  # the sentence as written
+            # the sentence as written: word dropout and insertion change only the tokens
+            prior = prior_for(model, batch["sentence"])
             with torch.autocast(D.device.type, enabled=use_amp or cpu_bf16,
                                 dtype=torch.bfloat16 if cpu_bf16 else None):
                 outputs = net(img, toks, batch["image_index"].to(D.device),

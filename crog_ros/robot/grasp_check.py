@@ -169,11 +169,10 @@ class HeightMap:
         target = np.full(size, -np.inf)
         np.maximum.at(target, flat[on], pts[on, 2])
         seen, target = seen.reshape(self.shape), target.reshape(self.shape)
-        self.seen = np.isfinite(seen)
         k = max(1, 2 * int(math.ceil(cfg.fill_radius / self.cell - 1e-9)) + 1)
         filled = (maximum_filter(seen, size=k, mode="constant", cval=-np.inf) if k > 1
                   else seen)
-        heights = np.where(self.seen, seen, np.maximum(filled, self.table_z))
+        heights = np.where(np.isfinite(seen), seen, np.maximum(filled, self.table_z))
         heights[~np.isfinite(heights)] = self.table_z
         self.target_top = float(np.max(target)) if np.isfinite(target).any() else math.nan
         # The maps with a one-cell border that holds what lies outside them (table, nothing
