@@ -87,10 +87,10 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
         if network is not None:
             act = {k: v[:, 0] for k, v in network.batch(img, toks, items["image_index"]).items()}
         else:
-            prior = prior_for(model, items["sentence"])
+            prior = prior_for(model, items["sentence"], device)
             with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
                 act = model.activate(model(img, toks.to(device), items["image_index"].to(device),
-                                           None if prior is None else prior.to(device)))
+                                           prior))
             act = {k: v.float().cpu().numpy()[:, 0] for k, v in act.items()}
         sel_text = selector.encode_text(toks).numpy() if selector is not None else None
         for j, i in enumerate(b):
@@ -446,10 +446,9 @@ def _pick_show(records, n):
 def _mask_for(model, cfg, ds, i, device, single_object=True, selector=None, vocabulary=None):
     items = CROGTrainDataset.collate([ds[i]])
     toks = items["tokens"] if vocabulary is None else vocabulary.map(items["tokens"])
-    prior = prior_for(model, items["sentence"])
     act = model.activate(model(normalize_batch(items["image"].to(device)),
                                toks.to(device), items["image_index"].to(device),
-                               None if prior is None else prior.to(device)))
+                               prior_for(model, items["sentence"], device)))
     maps = {k: v[0, 0].float().cpu().numpy() for k, v in act.items()}
     text = selector.encode_text(toks)[0].numpy() if selector is not None else None
     return postprocess(maps, output_affine(ds.affines[i][0], cfg.model.out_stride),

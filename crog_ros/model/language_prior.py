@@ -6,15 +6,16 @@ encoder (all-MiniLM-L6-v2, model/sentence_encoder.py) makes of the whole instruc
 384-wide unit vector, projected to the network's sentence width and added to its sentence
 state. The projection starts at zero, so training begins from the network without the prior.
 The encoder itself is never trained; a sentence's vector is computed once per process and
-cached.
+cached (sentence_encoder.SentenceVectors, which the name resolver uses too).
 """
 from __future__ import annotations
 
 from functools import lru_cache
 
-import numpy as np
 import torch
 from torch import nn
+
+from .sentence_encoder import SentenceVectors
 
 PRIOR_DIM = 384  # all-MiniLM-L6-v2's sentence width
 
@@ -36,50 +37,16 @@ class LanguagePrior(nn.Module):
         return state + self.proj(vectors.to(state.dtype))
 
 
-class SentenceVectors:
-    """The frozen encoder's vectors of sentences, each computed once (batched, cached)."""
-
-    def __init__(self, encoder=None, batch_size: int = 64):
-        self._encoder = encoder
-        self.batch_size = batch_size
-        self._cache: dict[str, np.ndarray] = {}
-
-    @property
-    def encoder(self):
-        if self._encoder is None:
-            from .sentence_encoder import shared_encoder
-
-            self._encoder = shared_encoder()
-        return self._encoder
-
-    def warm(self, sentences, progress: bool = False) -> None:
-        """Encode every sentence not yet cached, in batches of similar length."""
-        todo = sorted({s for s in sentences if s not in self._cache}, key=len)
-        batches = [todo[i : i + self.batch_size] for i in range(0, len(todo), self.batch_size)]
-        if progress and batches:
-            from tqdm import tqdm
-
-            batches = tqdm(batches, desc=f"language prior: {len(todo)} sentences",
-                           unit="batch", leave=False)
-        with torch.inference_mode():
-            for chunk in batches:
-                for s, v in zip(chunk, self.encoder.encode(chunk), strict=True):
-                    self._cache[s] = v.astype(np.float32)
-
-    def __call__(self, sentences) -> torch.Tensor:
-        """(B, 384) float32 for a list of sentences."""
-        sentences = list(sentences)
-        self.warm(sentences)
-        return torch.from_numpy(np.stack([self._cache[s] for s in sentences]))
-
-
 @lru_cache(maxsize=1)
 def shared_vectors() -> SentenceVectors:
     """One cache per process (training, its validation and ``crog evaluate`` share it)."""
     return SentenceVectors()
 
 
-def prior_for(model, sentences) -> torch.Tensor | None:
-    """The sentence vectors a network needs (None for a network without the prior)."""
+def prior_for(model, sentences, device="cpu") -> torch.Tensor | None:
+    """The (B, 384) sentence vectors a network needs, on ``device`` (None for a network
+    without the prior)."""
     model = getattr(model, "module", model)
-    return shared_vectors()(sentences) if getattr(model, "prior", None) is not None else None
+    if getattr(model, "prior", None) is None:
+        return None
+    return torch.from_numpy(shared_vectors()(sentences)).to(device)

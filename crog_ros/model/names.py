@@ -77,22 +77,15 @@ class NameResolver:
         self.threshold = float(threshold)
         self.vectors = np.asarray(encoder.encode(self.names), np.float32)
         self._known: dict[str, bool] = {}
-        self._vectors: dict[str, np.ndarray] = {}
+        from .sentence_encoder import SentenceVectors
+
+        # span vectors: carriers repeat, so each span is encoded once (up to CACHE_SPANS)
+        self._embed = SentenceVectors(encoder, max_entries=CACHE_SPANS, batch_size=None)
 
     def _knows(self, word: str) -> bool:
         if word not in self._known:
             self._known[word] = bool(self.is_known(word))
         return self._known[word]
-
-    def _embed(self, spans: list[str]) -> np.ndarray:
-        """Span vectors; carriers repeat, so each span is encoded once (up to CACHE_SPANS)."""
-        new = [t for t in dict.fromkeys(spans) if t not in self._vectors]
-        if new:
-            if len(self._vectors) + len(new) > CACHE_SPANS:
-                self._vectors.clear()
-            self._vectors.update(zip(new, np.asarray(self.encoder.encode(new), np.float32),
-                                     strict=True))
-        return np.stack([self._vectors[t] for t in spans])
 
     def candidates(self, text: str) -> list[_Span]:
         """The spans that may name an object in other words."""

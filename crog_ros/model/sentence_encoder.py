@@ -201,3 +201,50 @@ def _renamed(weights: dict[str, torch.Tensor], enc: SentenceEncoder) -> dict:
 def shared_encoder(path: str | None = None) -> SentenceEncoder:
     """One encoder per directory per process (90 MB of weights)."""
     return SentenceEncoder.load(path)
+
+
+class SentenceVectors:
+    """An encoder's unit vectors of texts (``__call__`` -> (N, D) float32), each text encoded
+    once per process. ``max_entries``: the cache starts again when it would grow past this
+    (None: unbounded); ``batch_size``: new texts are encoded in batches of similar length
+    (None: all new texts of a call in one batch, in their order)."""
+
+    def __init__(self, encoder: SentenceEncoder | None = None, max_entries: int | None = None,
+                 batch_size: int | None = 64):
+        self._encoder = encoder
+        self.max_entries, self.batch_size = max_entries, batch_size
+        self._cache: dict[str, np.ndarray] = {}
+
+    @property
+    def encoder(self) -> SentenceEncoder:
+        if self._encoder is None:
+            self._encoder = shared_encoder()
+        return self._encoder
+
+    def warm(self, texts, progress: bool = False) -> None:
+        """Encode every text not yet cached."""
+        todo = [t for t in dict.fromkeys(texts) if t not in self._cache]
+        if not todo:
+            return
+        if self.max_entries is not None and len(self._cache) + len(todo) > self.max_entries:
+            self._cache.clear()
+        if self.batch_size is None:
+            batches = [todo]
+        else:
+            todo.sort(key=len)
+            batches = [todo[i : i + self.batch_size] for i in range(0, len(todo),
+                                                                    self.batch_size)]
+        if progress:
+            from tqdm import tqdm
+
+            batches = tqdm(batches, desc=f"sentence encoder: {len(todo)} texts", unit="batch",
+                           leave=False)
+        with torch.inference_mode():
+            for chunk in batches:
+                self._cache.update(zip(chunk, np.asarray(self.encoder.encode(chunk), np.float32),
+                                       strict=True))
+
+    def __call__(self, texts) -> np.ndarray:
+        texts = list(texts)
+        self.warm(texts)
+        return np.stack([self._cache[t] for t in texts])

@@ -357,11 +357,10 @@ def train(cfg: CROGConfig, train_ds: CROGTrainDataset, val_ds: CROGTrainDataset 
                         "target_instance"):
                 tg[key] = batch[key].to(D.device, non_blocking=True)
             # the sentence as written: word dropout and insertion change only the tokens
-            prior = prior_for(model, batch["sentence"])
+            prior = prior_for(model, batch["sentence"], D.device)
             with torch.autocast(D.device.type, enabled=use_amp or cpu_bf16,
                                 dtype=torch.bfloat16 if cpu_bf16 else None):
-                outputs = net(img, toks, batch["image_index"].to(D.device),
-                              None if prior is None else prior.to(D.device))
+                outputs = net(img, toks, batch["image_index"].to(D.device), prior)
             if cpu_bf16:
                 outputs = {k: v.float() for k, v in outputs.items()}
             loss, parts = crog_loss(outputs, tg, cfg)
