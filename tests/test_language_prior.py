@@ -1,5 +1,6 @@
 """The experimental language prior (model.language_prior): a frozen sentence encoder's vector
 of the instruction added to the network's sentence state."""
+import numpy as np
 import pytest
 import torch
 
@@ -56,3 +57,23 @@ def test_without_vectors_or_through_an_exported_backend_it_says_what_is_missing(
         net(torch.randn(2, 3, 64, 64), toks)
     with pytest.raises(BackendError, match="language prior"):
         load_network("onnxruntime", net, {"config": net.cfg.to_dict()})
+
+
+def test_the_selector_stage_collects_candidates_through_the_prior(tmp_path):
+    """The recipe's last stage runs the frozen network over the training set: a prior network
+    must get its sentence vectors there too, or the recipe fails after the network stage."""
+    from crog_ros.model.datasets import open_split
+    from crog_ros.model.fake import write_fake_ocid
+    from crog_ros.model.fit_selector import collect
+
+    _, net = _networks()
+    data = write_fake_ocid(tmp_path / "data", {"train": 3})
+    ds = open_split(data, "train", "multiple", net.cfg, cache_dir=tmp_path / "cache",
+                    progress=False)
+    torch.nn.init.normal_(net.prior.proj.weight, std=0.5)
+    with_prior = collect(net, ds, batch_size=2, progress=False)
+    torch.nn.init.zeros_(net.prior.proj.weight)
+    torch.nn.init.zeros_(net.prior.proj.bias)
+    without = collect(net, ds, batch_size=2, progress=False)
+    assert with_prior["feats"].shape == (len(ds), *with_prior["feats"].shape[1:])
+    assert not np.array_equal(with_prior["feats"], without["feats"])  # the vectors were read

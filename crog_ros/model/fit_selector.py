@@ -31,6 +31,7 @@ import torch.nn.functional as F
 from crog_ros.data.ocid import IGNORE_CLASS
 
 from .context import MATCH_MAPS
+from .language_prior import prior_for
 from .selector import (
     MAX_CANDIDATES,
     NUM_FEATURES,
@@ -70,7 +71,8 @@ def collect(model, ds, batch_size: int = 16, progress: bool = True,
     for s in starts:
         items = CROGTrainDataset.collate([ds[i] for i in range(s, min(s + batch_size, n))])
         toks = items["tokens"] if vocabulary is None else vocabulary.map(items["tokens"])
-        act = model.activate(model(normalize_batch(items["image"]), toks, items["image_index"]))
+        act = model.activate(model(normalize_batch(items["image"]), toks, items["image_index"],
+                                   prior_for(model, items["sentence"])))
         maps = {name: v.float().numpy()[:, 0] for name, v in act.items()
                 if name == "mask" or name in MATCH_MAPS}
         gt = items["targets"][:, 0].numpy() > 127  # quantised stride-4 mask
