@@ -4,13 +4,18 @@ preset. Prints one JSON object, writes bench/results/model.json.
 
     .venv/bin/python bench/bench_model.py [--threads 2] [--presets crog-cpu crog-r50]
         [--iters 20] [--train-steps 6] [--checkpoint models/crog_cpu_default.pt]
-        [--backends torch onnxruntime openvino]
+        [--backends torch onnxruntime openvino] [--baseline OLD.pt]
 
 Latency = the full ``Predictor.predict`` path on a 640x480 image (letterbox, tokenize, forward,
 warp back, grasp decoding) and the network forward alone. crog-r50 runs with random weights
 (the architecture cost is what is measured) and fewer iterations. ``backends`` (crog-cpu with
 the checkpoint): the same predict and forward with each backend (model/backends.py), in this
-process one after the other, and each one's predict median over torch's.
+process one after the other, and each one's predict median over torch's. ``predict_new_sentence``:
+predict with an instruction never seen before at every call (a network with a language prior
+encodes each new sentence once; a repeated one is cached). ``--baseline``: another checkpoint
+(the previously shipped model) measured against ``--checkpoint`` on the default backend in
+alternating rounds, so both see the same host speed; ``over_baseline`` is the ratio of the
+predict medians.
 """
 from __future__ import annotations
 
@@ -29,9 +34,10 @@ sys.path.insert(0, str(ROOT))
 
 from common import emit, machine  # noqa: E402 (bench/ is sys.path[0])
 
-from crog_ros.model.backends import available_backends  # noqa: E402
+from crog_ros.model.backends import DEFAULT_BACKEND, available_backends  # noqa: E402
 from crog_ros.model.crog import CROG, count_parameters  # noqa: E402
 from crog_ros.model.fake import fake_samples  # noqa: E402
+from crog_ros.model.language_prior import prior_for  # noqa: E402
 from crog_ros.model.loss import crog_loss  # noqa: E402
 from crog_ros.model.predictor import Predictor  # noqa: E402
 from crog_ros.model.presets import get_preset  # noqa: E402
@@ -72,18 +78,66 @@ def bench_latency(name: str, iters: int, checkpoint: str | None,
     full, fwd = [], []
     img = torch.randn(1, 3, pred.cfg.model.input_size, pred.cfg.model.input_size)
     toks, _ = pred.tokens(text)
+    prior = prior_for(pred.model, [text], vectors=pred.sentence_vectors)
     for _ in range(iters):
         t = time.perf_counter()
         pred.predict(rgb, text)
         full.append(time.perf_counter() - t)
         t = time.perf_counter()
-        pred.network(img, toks)
+        pred.network(img, toks, prior)
         fwd.append(time.perf_counter() - t)
     out = {"weights": src, "backend": pred.network.name, "input_size": pred.cfg.model.input_size,
            "params_m": round(count_parameters(pred.model) / 1e6, 2),
-           "predict": stats(full), "forward": stats(fwd)}
+           "predict": stats(full), "forward": stats(fwd),
+           "predict_new_sentence": stats(predict_times(pred, rgb, new_sentences(iters)))}
     if pred.selector is not None:
         out["object_selector"] = bench_selector(pred, rgb, text, iters)
+    return out
+
+
+def new_sentences(n: int, start: int = 0) -> list[str]:
+    """``n`` distinct instructions in a person's words (none cached yet in a new process)."""
+    asks = ["could you pick", "please grab", "hand me", "I'd like", "get me", "pick up"]
+    things = ["the red box", "the mug", "the apple on the left", "the bowl behind the cup",
+              "the green bottle", "the stapler"]
+    tails = ["", " please", " thanks", " now", " for me", " quickly", " if you can"]
+    every = [f"{a} {t}{e}" for e in tails for a in asks for t in things]
+    return [f"{s} ({i // len(every)})" if i >= len(every) else s
+            for i, s in ((i, every[i % len(every)]) for i in range(start, start + n))]
+
+
+def predict_times(pred: Predictor, rgb, texts: list[str]) -> list[float]:
+    ts = []
+    for text in texts:
+        t = time.perf_counter()
+        pred.predict(rgb, text)
+        ts.append(time.perf_counter() - t)
+    return ts
+
+
+def bench_baseline(checkpoint: str, baseline: str, iters: int, rounds: int = 5) -> dict:
+    """The predict median of ``checkpoint`` and ``baseline`` on the default backend, measured
+    in ``rounds`` alternating blocks (repeated and new instructions)."""
+    preds = {"checkpoint": Predictor.load(checkpoint, backend=DEFAULT_BACKEND,
+                                          num_threads=torch.get_num_threads()),
+             "baseline": Predictor.load(baseline, backend=DEFAULT_BACKEND,
+                                        num_threads=torch.get_num_threads())}
+    rgb, text = fake_samples(1, (480, 640), seed=1)[0]["img"], "pick the red box on the left"
+    same = {k: [] for k in preds}
+    new = {k: [] for k in preds}
+    per = max(iters // rounds, 1)
+    for pred in preds.values():
+        pred.predict(rgb, text)
+    for r in range(rounds):
+        for key, pred in preds.items():
+            same[key] += predict_times(pred, rgb, [text] * per)
+            new[key] += predict_times(pred, rgb, new_sentences(per, r * per))
+    out = {"backend": DEFAULT_BACKEND, "baseline_path": str(baseline)}
+    for key in preds:
+        out[key] = {"predict": stats(same[key]), "predict_new_sentence": stats(new[key])}
+    for kind in ("predict", "predict_new_sentence"):
+        out[f"{kind}_over_baseline"] = round(out["checkpoint"][kind]["median_ms"]
+                                             / out["baseline"][kind]["median_ms"], 3)
     return out
 
 
@@ -133,7 +187,7 @@ def bench_train(name: str, batch: int, steps: int) -> dict:
     for i in range(steps + 2):
         t = time.perf_counter()
         img = normalize_batch(color_jitter(b["image"], gen))
-        out = model(img, b["tokens"], b["image_index"])
+        out = model(img, b["tokens"], b["image_index"], prior_for(model, b["sentence"]))
         loss, _ = crog_loss(out, dequantize_targets(b["targets"]), cfg)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -158,6 +212,8 @@ def main(argv=None) -> int:
     ap.add_argument("--checkpoint", default=str(ROOT / "models" / "crog_cpu_default.pt"))
     ap.add_argument("--backends", nargs="*", default=None,
                     help="backends compared on the checkpoint (default: every installed one)")
+    ap.add_argument("--baseline", default=None,
+                    help="a previous checkpoint to time against --checkpoint (default backend)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     res = {"machine": machine(threads=args.threads, torch=torch.__version__),
@@ -169,6 +225,8 @@ def main(argv=None) -> int:
     if "crog-cpu" in args.presets and Path(args.checkpoint).is_file():
         res["backends"] = bench_backends(args.backends or available_backends(), args.iters,
                                          args.checkpoint)
+    if args.baseline:
+        res["baseline"] = bench_baseline(args.checkpoint, args.baseline, args.iters * 2)
     cpu = get_preset("crog-cpu")
     res["train"]["crog-cpu"] = bench_train("crog-cpu", args.train_batch or cpu.recipe.batch_size,
                                            args.train_steps)

@@ -16,22 +16,29 @@ from crog_ros.model.backends import BackendError, available_backends, network_fi
 from crog_ros.model.checkpoint import load_checkpoint, save_checkpoint
 from crog_ros.model.crog import CROG
 from crog_ros.model.fake import fake_samples
+from crog_ros.model.language_prior import prior_for
 from crog_ros.model.predictor import Predictor, default_checkpoint_path
 from crog_ros.model.presets import get_preset
 from crog_ros.model.selector import ObjectSelector
+from crog_ros.model.sentence_encoder import default_encoder_dir
 
 EXPORTED = [b for b in available_backends() if b != "torch"]
 needs_export = pytest.mark.skipif(not EXPORTED, reason="no exported backend installed (pip "
                                                        "install -e '.[fast]')")
 
 
-def tiny_checkpoint(path, seed: int, **meta):
-    """A format-2 crog-tiny checkpoint with every scene-context add-on and a selector."""
+def tiny_checkpoint(path, seed: int, language_prior: bool = False, **meta):
+    """A format-2 crog-tiny checkpoint with every scene-context add-on and a selector; with
+    ``language_prior`` also the prior, its projection made non-zero so that it matters."""
     torch.manual_seed(seed)
     cfg = get_preset("crog-tiny", category_classes=5, category_prior=True, instance_classes=7,
-                     instance_prior=True, spatial_prior=True, proj_skip=(8, 4))
+                     instance_prior=True, spatial_prior=True, proj_skip=(8, 4),
+                     language_prior=language_prior)
     m = cfg.model
-    return save_checkpoint(path, CROG(cfg).eval(), cfg,
+    net = CROG(cfg).eval()
+    if language_prior:
+        torch.nn.init.normal_(net.prior.proj.weight, std=1.0)
+    return save_checkpoint(path, net, cfg,
                            selector=ObjectSelector(m.vocab_size, m.selector_embed,
                                                    m.selector_hidden), **meta)
 
@@ -62,6 +69,40 @@ def test_a_tiny_export_computes_the_same_maps_in_every_backend(tiny):
                                         "instance", "anchor", "selector_text"}
             for k in a:
                 np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{name} {k}")
+
+
+@needs_export
+def test_a_network_with_a_language_prior_reads_the_sentence_vector_in_every_backend(tmp_path):
+    """The exported graph takes the prior's vector as a third input: every backend gives
+    torch's maps for the same tokens with two different sentence vectors (which move the
+    mask by themselves), and for a whole request through the predictor."""
+    pytest.importorskip("onnx")
+    if default_encoder_dir() is None:
+        pytest.skip("the sentence encoder package is not installed")
+    ckpt = tiny_checkpoint(tmp_path / "prior.pt", 0, language_prior=True)
+    onnx_file = tmp_path / "prior.onnx"
+    assert main(["export", "--format", "onnx", "--checkpoint", str(ckpt), "--out",
+                 str(onnx_file)]) == 0
+    ref = Predictor.load(ckpt)
+    rgb = fake_samples(1, (120, 160), seed=3)[0]["img"]
+    image = torch.randn(1, 3, 64, 64, generator=torch.Generator().manual_seed(2))
+    toks, _ = ref.tokens("pick the red box")
+    vectors = [prior_for(ref.model, [t]) for t in ("pick the red box", "hand me the mug")]
+    want = [ref.network(image, toks, v) for v in vectors]
+    assert np.abs(want[0]["mask"] - want[1]["mask"]).max() > 1e-3  # the vector alone moves it
+    for name in EXPORTED:
+        pred = Predictor.load(ckpt, backend=name, exported=onnx_file)
+        assert "prior" in pred.network.inputs
+        for v, a in zip(vectors, want, strict=True):
+            b = pred.network(image, toks, v)
+            for k in a:
+                np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{name} {k}")
+        a, _ = ref.raw_maps(rgb, "could you hand me the mug")
+        b, _ = pred.raw_maps(rgb, "could you hand me the mug")
+        for k in a:
+            np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{name} {k}")
+        with pytest.raises(ValueError, match="language prior"):
+            pred.network(image, toks)
 
 
 @needs_export

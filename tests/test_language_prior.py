@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import torch
 
-from crog_ros.model.backends import BackendError, load_network
 from crog_ros.model.crog import CROG
 from crog_ros.model.language_prior import SentenceVectors, prior_for
 from crog_ros.model.presets import get_preset
@@ -50,13 +49,11 @@ def test_a_sentence_is_encoded_once_and_paraphrases_lie_close():
     assert cos[0, 1] > cos[0, 2] + 0.2  # the unit vectors of paraphrases are near
 
 
-def test_without_vectors_or_through_an_exported_backend_it_says_what_is_missing():
+def test_without_vectors_it_says_what_is_missing():
     _, net = _networks()
     toks = tokenize(SENTENCES, net.cfg.model.word_len)
     with pytest.raises(ValueError, match="language prior"):
         net(torch.randn(2, 3, 64, 64), toks)
-    with pytest.raises(BackendError, match="language prior"):
-        load_network("onnxruntime", net, {"config": net.cfg.to_dict()})
 
 
 def test_the_selector_stage_collects_candidates_through_the_prior(tmp_path):

@@ -1,11 +1,13 @@
 """Inference backends of the CROG network: eager PyTorch, ONNX Runtime, OpenVINO.
 
-``load_network(backend, model, ckpt)`` -> a :class:`Network`: ``net(image, tokens)`` with the
-normalised letterboxed image (1, 3, S, S) float32 and the model tokens (1, L) int64 returns the
-activated maps (``CROG.activate``: mask probability, qua, sin, cos, wid and the add-ons' match
-maps), each a float32 numpy array (1, 1, h, w). Everything around the network (letterbox,
-tokens, the object selector, decoding) is the same code for every backend, so a backend changes
-only how the forward pass runs.
+``load_network(backend, model, ckpt)`` -> a :class:`Network`: ``net(image, tokens, prior)``
+with the normalised letterboxed image (1, 3, S, S) float32, the model tokens (1, L) int64 and,
+for a network with a language prior (``model.language_prior``), the instruction's sentence
+vector (1, 384) float32 (None otherwise; language_prior.prior_for) returns the activated maps
+(``CROG.activate``: mask probability, qua, sin, cos, wid and the add-ons' match maps), each a
+float32 numpy array (1, 1, h, w). Everything around the network (letterbox, tokens, the
+sentence vector, the object selector, decoding) is the same code for every backend, so a
+backend changes only how the forward pass runs.
 
 - ``torch``: the checkpoint's module, eager (the reference).
 - ``onnxruntime`` and ``openvino``: the network exported to ONNX (``crog export --format onnx``,
@@ -48,7 +50,8 @@ BACKENDS = ("torch", "onnxruntime", "openvino")
 DEFAULT_BACKEND = "openvino"
 _PACKAGE = {"onnxruntime": "onnxruntime", "openvino": "openvino"}
 EXPORT_VERSION = 1  # layout of the exported graph (inputs, outputs, metadata keys)
-INPUTS = ("image", "tokens")
+INPUTS = ("image", "tokens")  # + PRIOR_INPUT for a network with a language prior
+PRIOR_INPUT = "prior"
 META_PREFIX = "crog."
 
 
@@ -140,15 +143,20 @@ class Network:
     name = "base"
     path: Path | None = None
 
-    def __call__(self, image: torch.Tensor, tokens: torch.Tensor) -> dict[str, np.ndarray]:
+    def __call__(self, image: torch.Tensor, tokens: torch.Tensor,
+                 prior: torch.Tensor | None = None) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
     def batch(self, image: torch.Tensor, tokens: torch.Tensor,
-              image_index: torch.Tensor | None = None) -> dict[str, np.ndarray]:
-        """Several expressions (tokens (B, L)) on images (Bi, 3, S, S), expression b on image
-        row ``image_index[b]`` (default b): maps (B, 1, h, w)."""
+              image_index: torch.Tensor | None = None,
+              prior: torch.Tensor | None = None) -> dict[str, np.ndarray]:
+        """Several expressions (tokens (B, L), sentence vectors (B, 384) or None) on images
+        (Bi, 3, S, S), expression b on image row ``image_index[b]`` (default b): maps
+        (B, 1, h, w)."""
         rows = range(tokens.shape[0]) if image_index is None else image_index.tolist()
-        outs = [self(image[r : r + 1], tokens[b : b + 1]) for b, r in enumerate(rows)]
+        outs = [self(image[r : r + 1], tokens[b : b + 1],
+                     None if prior is None else prior[b : b + 1])
+                for b, r in enumerate(rows)]
         return {k: np.concatenate([o[k] for o in outs]) for k in outs[0]}
 
 
@@ -158,14 +166,14 @@ class TorchNetwork(Network):
     def __init__(self, model: torch.nn.Module):
         self.model = model.eval()
 
-    def __call__(self, image, tokens):
-        return self.batch(image, tokens)
+    def __call__(self, image, tokens, prior=None):
+        return self.batch(image, tokens, prior=prior)
 
-    def batch(self, image, tokens, image_index=None):
+    def batch(self, image, tokens, image_index=None, prior=None):
         import torch
 
         with torch.inference_mode():
-            act = self.model.activate(self.model(image, tokens, image_index))
+            act = self.model.activate(self.model(image, tokens, image_index, prior))
         return {k: v.float().cpu().numpy() for k, v in act.items()}
 
 
@@ -173,6 +181,20 @@ class _Exported(Network):
     """An exported batch-1 graph; ``meta``: its ``crog.*`` metadata (prefix removed)."""
 
     meta: dict
+    inputs: list[str]
+
+    def _feed(self, image, tokens, prior) -> dict[str, np.ndarray]:
+        """The graph's inputs as numpy views of the predictor's buffers (copies only where the
+        dtype or layout differs); a graph with a language prior needs its vector."""
+        feed = {"image": np.ascontiguousarray(image.numpy(), np.float32),
+                "tokens": np.ascontiguousarray(tokens.numpy(), np.int64)}
+        if PRIOR_INPUT in self.inputs:
+            if prior is None:
+                raise ValueError(f"{self.path} has a language prior (model.language_prior): "
+                                 "pass the instruction's sentence vector "
+                                 "(language_prior.prior_for)")
+            feed[PRIOR_INPUT] = np.ascontiguousarray(prior.numpy(), np.float32)
+        return feed
 
     def check(self, fingerprint: str, source: str) -> None:
         path = self.path
@@ -210,10 +232,11 @@ class OnnxRuntimeNetwork(_Exported):
             raise BackendError(f"ONNX Runtime cannot load {path}: "
                                f"{str(err).splitlines()[0][:300]}") from err
         self.meta = _strip(self.session.get_modelmeta().custom_metadata_map)
+        self.inputs = [i.name for i in self.session.get_inputs()]
         self.names = [o.name for o in self.session.get_outputs()]
 
-    def __call__(self, image, tokens):
-        outs = self.session.run(self.names, _feed(image, tokens))
+    def __call__(self, image, tokens, prior=None):
+        outs = self.session.run(self.names, self._feed(image, tokens, prior))
         return dict(zip(self.names, outs, strict=True))
 
 
@@ -239,20 +262,15 @@ class OpenVinoNetwork(_Exported):
             config["INFERENCE_NUM_THREADS"] = int(num_threads)
         self.compiled = core.compile_model(model, "CPU", config)
         self.request = self.compiled.create_infer_request()
+        # every name of each input tensor: OpenVINO's "any" name may be an internal one
+        self.inputs = [n for i in self.compiled.inputs for n in i.get_names()]
         self.names = [o.get_any_name() for o in self.compiled.outputs]
 
-    def __call__(self, image, tokens):
-        self.request.infer(_feed(image, tokens), share_inputs=True)
+    def __call__(self, image, tokens, prior=None):
+        self.request.infer(self._feed(image, tokens, prior), share_inputs=True)
         # the request's output buffers are overwritten by the next call: copy (a few kB)
         return {n: self.request.get_output_tensor(i).data.copy()
                 for i, n in enumerate(self.names)}
-
-
-def _feed(image: torch.Tensor, tokens: torch.Tensor) -> dict[str, np.ndarray]:
-    """The graph's inputs as numpy views of the predictor's buffers (copies only where the
-    dtype or layout differs)."""
-    return {"image": np.ascontiguousarray(image.numpy(), np.float32),
-            "tokens": np.ascontiguousarray(tokens.numpy(), np.int64)}
 
 
 def _openvino_metadata(model) -> dict:
@@ -285,10 +303,6 @@ def load_network(backend: str, model: torch.nn.Module, ckpt: dict, exported=None
     check_backend(backend)
     if backend == "torch":
         return TorchNetwork(model)
-    if getattr(model, "prior", None) is not None:
-        raise BackendError(f"backend {backend!r}: the exported network has no input for the "
-                           "language prior (model.language_prior, experimental); use backend "
-                           "torch")
     missing = backend_missing(backend)
     if missing:
         raise BackendError(missing)

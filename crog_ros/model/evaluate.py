@@ -84,10 +84,11 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
         toks = items["tokens"]
         if vocabulary is not None:
             toks = vocabulary.map(toks)
+        prior = prior_for(model, items["sentence"], device)
         if network is not None:
-            act = {k: v[:, 0] for k, v in network.batch(img, toks, items["image_index"]).items()}
+            act = {k: v[:, 0] for k, v in network.batch(img, toks, items["image_index"],
+                                                        prior).items()}
         else:
-            prior = prior_for(model, items["sentence"], device)
             with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
                 act = model.activate(model(img, toks.to(device), items["image_index"].to(device),
                                            prior))

@@ -2,8 +2,10 @@
 onnxruntime and openvino backends (model/backends.py).
 
 The graph takes ``image`` (1, 3, S, S) float32, CLIP-normalised and letterboxed as the predictor
-prepares it, and ``tokens`` (1, L) int64 (the model tokens, after the training vocabulary), and
-returns the activated maps by name (``CROG.activate``; each (1, 1, h, w) float32). Its metadata
+prepares it, ``tokens`` (1, L) int64 (the model tokens, after the training vocabulary) and, for a
+network with a language prior, ``prior`` (1, 384) float32 (the instruction's sentence vector,
+language_prior.prior_for; the sentence encoder stays outside the graph). It returns the
+activated maps by name (``CROG.activate``; each (1, 1, h, w) float32). Its metadata
 (``crog.*``) records the network's fingerprint (weights + model config), the preset, the input
 size, the token length, the export version and the checkpoint it came from; the backends refuse
 a file whose fingerprint is not the checkpoint's. The object selector is not exported: it stays
@@ -21,7 +23,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .backends import EXPORT_VERSION, INPUTS, META_PREFIX, BackendError, network_fingerprint
+from .backends import (
+    EXPORT_VERSION,
+    INPUTS,
+    META_PREFIX,
+    PRIOR_INPUT,
+    BackendError,
+    network_fingerprint,
+)
+from .language_prior import prior_for
 
 FORMATS = ("onnx",)
 OPSET = 17
@@ -34,19 +44,23 @@ class _Activated(torch.nn.Module):
         super().__init__()
         self.model, self.names = model, names
 
-    def forward(self, image, tokens):
-        act = self.model.activate(self.model(image, tokens))
+    def forward(self, image, tokens, prior=None):
+        act = self.model.activate(self.model(image, tokens, prior=prior))
         return tuple(act[k] for k in self.names)
 
 
-def example_inputs(cfg) -> tuple[torch.Tensor, torch.Tensor]:
-    """A traced example: a random image and a sentence-shaped token row (start, words, end)."""
+def example_inputs(model, cfg) -> tuple[torch.Tensor, ...]:
+    """A traced example: a random image, a sentence-shaped token row (start, words, end) and,
+    for a network with a language prior, that sentence's vector."""
     from .tokenizer import tokenize_with_flags
 
     s = cfg.model.input_size
     gen = torch.Generator().manual_seed(0)
-    toks, _ = tokenize_with_flags(["pick the red apple"], cfg.model.word_len, warn=False)
-    return torch.randn(1, 3, s, s, generator=gen), toks.long()
+    sentence = "pick the red apple"
+    toks, _ = tokenize_with_flags([sentence], cfg.model.word_len, warn=False)
+    prior = prior_for(model, [sentence])
+    inputs = (torch.randn(1, 3, s, s, generator=gen), toks.long())
+    return inputs if prior is None else (*inputs, prior)
 
 
 def export_onnx(model, ckpt: dict, out, fingerprint: str | None = None, source: str = "",
@@ -60,16 +74,16 @@ def export_onnx(model, ckpt: dict, out, fingerprint: str | None = None, source: 
                            "the project's extra: pip install -e '.[fast]')") from err
     model = model.eval()
     cfg = ckpt["config_obj"]
-    image, tokens = example_inputs(cfg)
+    inputs = example_inputs(model, cfg)
     with torch.inference_mode():
-        names = sorted(model.activate(model(image, tokens)))
+        names = sorted(model.activate(model(*inputs[:2], None, *inputs[2:])))
     buf = io.BytesIO()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer notes on shape-dependent Python branches
         # the TorchScript exporter: the graph is static (batch 1, fixed S and L)
-        torch.onnx.export(_Activated(model, names), (image, tokens), buf,
-                          input_names=list(INPUTS), output_names=names, opset_version=opset,
-                          dynamo=False)
+        torch.onnx.export(_Activated(model, names), inputs, buf,
+                          input_names=[*INPUTS, PRIOR_INPUT][: len(inputs)],
+                          output_names=names, opset_version=opset, dynamo=False)
     proto = onnx.load_from_string(buf.getvalue())
     meta = {"fingerprint": fingerprint or network_fingerprint(ckpt),
             "export_version": str(EXPORT_VERSION), "preset": str(ckpt.get("preset", "")),
@@ -90,9 +104,9 @@ def compare_with_torch(model, ckpt: dict, path: Path, backend: str) -> float:
     on the export's example inputs."""
     from .backends import TorchNetwork, load_network
 
-    image, tokens = example_inputs(ckpt["config_obj"])
-    ref = TorchNetwork(model)(image, tokens)
-    got = load_network(backend, model, ckpt, exported=path)(image, tokens)
+    inputs = example_inputs(model, ckpt["config_obj"])
+    ref = TorchNetwork(model)(*inputs)
+    got = load_network(backend, model, ckpt, exported=path)(*inputs)
     return max(float(np.abs(ref[k] - got[k]).max()) for k in ref)
 
 

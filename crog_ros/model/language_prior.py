@@ -43,10 +43,12 @@ def shared_vectors() -> SentenceVectors:
     return SentenceVectors()
 
 
-def prior_for(model, sentences, device="cpu") -> torch.Tensor | None:
+def prior_for(model, sentences, device="cpu", vectors: SentenceVectors | None = None,
+              ) -> torch.Tensor | None:
     """The (B, 384) sentence vectors a network needs, on ``device`` (None for a network
-    without the prior)."""
+    without the prior). ``vectors``: the cache to read (default: the process's shared one)."""
     model = getattr(model, "module", model)
     if getattr(model, "prior", None) is None:
         return None
-    return torch.from_numpy(shared_vectors()(sentences)).to(device)
+    vectors = shared_vectors() if vectors is None else vectors
+    return torch.from_numpy(vectors(sentences)).to(device)

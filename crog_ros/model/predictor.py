@@ -32,11 +32,14 @@ network and the selector read the text (model/vocab.py). Before that, callers th
 person's words (the perception layer, `crog predict`, `crog evaluate`) pass them through
 ``resolve_names``: a name the network never learned ("teacup") becomes the closest name of its
 training catalog ("coffee cup"), judged by a pretrained sentence encoder (model/names.py).
+A network with a language prior (``model.language_prior``) also reads that encoder's vector of
+the (resolved) instruction; vectors are cached per predictor, so a repeated instruction costs
+nothing more.
 
 The forward pass runs on the backend chosen at load (``backend``: torch, onnxruntime, openvino;
 model/backends.py); everything else is this module's code for all of them. ``predict(...,
 timer=StageTimer())`` charges its time to the stages preprocess (letterbox, normalise,
-tokens), forward, selector and decode (crog_ros/timing.py).
+tokens, sentence vector), forward, selector and decode (crog_ros/timing.py).
 """
 from __future__ import annotations
 
@@ -53,8 +56,10 @@ from crog_ros.timing import StageTimer, stage
 
 from .backends import Network, TorchNetwork, set_torch_threads
 from .config import CROGConfig
+from .language_prior import prior_for
 from .names import DEFAULT_THRESHOLD, NameResolver, Substitution
 from .selector import ObjectSelector, select_object
+from .sentence_encoder import SentenceVectors
 from .tokenizer import TruncationWarning, tokenize_with_flags
 from .transforms import (
     CLIP_MEAN,
@@ -68,6 +73,8 @@ from .vocab import Vocabulary
 
 DEFAULT_CHECKPOINT = "crog_cpu_default.pt"
 GATE_PX = 6
+# instructions whose language-prior vectors a predictor keeps (1.5 kB each)
+SENTENCE_CACHE = 4096
 
 
 @dataclass
@@ -254,6 +261,12 @@ class Predictor:
         self.selector = selector.eval() if (selector is not None and use) else None
         self.vocabulary = vocabulary
         self.resolver = resolver
+        # the language prior's vectors of instructions already seen (bounded: a node runs for
+        # days); the encoder loads here, so a missing one fails at start, not at a request
+        self.sentence_vectors = None
+        if getattr(self.model, "prior", None) is not None:
+            self.sentence_vectors = SentenceVectors(max_entries=SENTENCE_CACHE, batch_size=None)
+            self.sentence_vectors.encoder  # noqa: B018 - load now
         self.object_words = set((checkpoint or {}).get("object_words") or ()) or None
         self.checkpoint_meta = {k: v for k, v in (checkpoint or {}).items()
                                 if k not in ("state_dict", "selector_state", "optimizer",
@@ -363,8 +376,9 @@ class Predictor:
             x = torch.from_numpy(lb).to(self.device).permute(2, 0, 1)
             self._img[0].copy_(x).sub_(self._mean).div_(self._std)
             toks, cut = self.tokens(text)
+            prior = prior_for(self.model, [text], self.device, self.sentence_vectors)
         with stage(timer, "forward"):
-            maps = {k: v[0, 0] for k, v in self.network(self._img, toks).items()}
+            maps = {k: v[0, 0] for k, v in self.network(self._img, toks, prior).items()}
         if self.selector is not None:
             with stage(timer, "selector"):
                 maps["selector_text"] = self.selector.encode_text(toks.cpu())[0].numpy()
