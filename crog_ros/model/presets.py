@@ -9,8 +9,9 @@ Ablation switches (any preset, ``crog train --set``): ``model.use_decoder`` (Fal
 contrastive": no vision-language decoder), ``model.use_grasp`` (False = mask-only projector,
 BCE only), ``model.use_pretrained_clip`` (False = random init, "w/o CLIP"), and one switch per
 add-on: ``model.category_prior``, ``model.instance_prior``, ``model.spatial_prior``,
+``recipe.selector_epochs=0`` (no object selector). In no preset (models/README.md says why):
 ``model.language_prior`` (a frozen sentence encoder's vector of the instruction added to the
-sentence state, model/language_prior.py), ``recipe.selector_epochs=0`` (no object selector).
+sentence state, model/language_prior.py; every backend runs it).
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ PRESETS: dict[str, dict] = {
             word_len=24, fpn_out=(64, 128, 256), dec_layers=2, dec_heads=4, dec_ffn=512,
             dec_dropout=0.0, proj_dims=(64, 32), proj_skip=(32, 16), use_pretrained_clip=False,
             kernel_init_std=0.01, category_prior=True, spatial_prior=True, instance_prior=True,
-            language_prior=True, use_decoder=False),
+            use_decoder=False),
         "loss": dict(
             loss_weights={"qua": 2.0, "sin": 1.0, "cos": 1.0, "wid": 1.0}, mask_dice_weight=1.0,
             grasp_fg_weight=10.0, grasp_region_loss=True, aux_weight=0.5),
