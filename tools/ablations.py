@@ -36,7 +36,7 @@ ROWS = (
       "recipe.selector_epochs=0"]),
     ("w/o instance context", ["model.instance_prior=false"]),
     ("w/o spatial context", ["model.spatial_prior=false"]),
-    ("w/o language prior", ["model.language_prior=false"]),
+    ("with the language prior", ["model.language_prior=true"]),
     ("w/o object selector", NO_SELECTOR),
 )
 # The paper's Table 3 (OCID-VLG, CROG RN50 from CLIP): RIS IoU / RGS J@1; "-" = not reported
