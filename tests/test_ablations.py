@@ -37,7 +37,7 @@ def test_rows_of_one_budget_accumulate_and_are_not_retrained(tmp_path):
     assert not (tmp_path / "runs2").exists()
     table = (tmp_path / "out" / "ablations.md").read_text()
     assert "`epochs=1, selector_epochs=0`" in table
-    assert table.count("| not run |") == 5
+    assert table.count("| not run |") == 6  # the 8 rows less the two trained
     assert "| full model | " in table and "| full model | not run" not in table
 
     # w/o object selector: the full model's network, evaluated without its selector
