@@ -234,3 +234,32 @@ def test_torch_thread_counts_are_set_and_a_second_interop_size_is_refused():
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert "refused: torch inter-op threads are already 1" in out.stdout
+
+
+@needs_export
+def test_crog_evaluate_feeds_a_prior_network_the_same_vectors_in_every_backend(tmp_path):
+    """`crog evaluate` batches sentences through the exported graph one row at a time: each
+    row must get its own sentence's vector, so the figures are torch's."""
+    import json
+
+    from crog_ros.model.fake import write_fake_ocid
+
+    pytest.importorskip("onnx")
+    if default_encoder_dir() is None:
+        pytest.skip("the sentence encoder package is not installed")
+    data = write_fake_ocid(tmp_path / "data", {"test": 6})
+    ckpt = tiny_checkpoint(tmp_path / "prior.pt", 0, language_prior=True)
+    onnx_file = tmp_path / "prior.onnx"
+    assert main(["export", "--format", "onnx", "--checkpoint", str(ckpt), "--out",
+                 str(onnx_file)]) == 0
+    figures = {}
+    for name in ["torch", *EXPORTED]:
+        out = tmp_path / f"{name}.json"
+        extra = [] if name == "torch" else ["--exported", str(onnx_file)]
+        assert main(["evaluate", "--checkpoint", str(ckpt), "--data", str(data), "--split",
+                     "test", "--backend", name, "--batch-size", "4", "--name-prior", "off",
+                     "--out", str(out), "--cache-dir", str(tmp_path / "cache"), *extra]) == 0
+        res = json.loads(out.read_text())
+        figures[name] = (res["miou"], res["j_at_1"], res["samples"])
+    assert len(set(figures.values())) == 1, figures
+    assert figures["torch"][0] > 0  # masks that overlap the targets: a wrong vector shows
