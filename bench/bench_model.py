@@ -102,8 +102,9 @@ def new_sentences(n: int, start: int = 0) -> list[str]:
               "the green bottle", "the stapler"]
     tails = ["", " please", " thanks", " now", " for me", " quickly", " if you can"]
     every = [f"{a} {t}{e}" for e in tails for a in asks for t in things]
-    return [f"{s} ({i // len(every)})" if i >= len(every) else s
-            for i, s in ((i, every[i % len(every)]) for i in range(start, start + n))]
+    # past the 252 combinations, a round number keeps each one new
+    return [every[i % len(every)] + (f" ({i // len(every)})" if i >= len(every) else "")
+            for i in range(start, start + n)]
 
 
 def predict_times(pred: Predictor, rgb, texts: list[str]) -> list[float]:

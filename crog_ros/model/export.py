@@ -29,6 +29,7 @@ from .backends import (
     META_PREFIX,
     PRIOR_INPUT,
     BackendError,
+    TorchNetwork,
     network_fingerprint,
 )
 from .language_prior import prior_for
@@ -75,8 +76,7 @@ def export_onnx(model, ckpt: dict, out, fingerprint: str | None = None, source: 
     model = model.eval()
     cfg = ckpt["config_obj"]
     inputs = example_inputs(model, cfg)
-    with torch.inference_mode():
-        names = sorted(model.activate(model(*inputs[:2], None, *inputs[2:])))
+    names = sorted(TorchNetwork(model)(*inputs))
     buf = io.BytesIO()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer notes on shape-dependent Python branches
@@ -102,7 +102,7 @@ def export_onnx(model, ckpt: dict, out, fingerprint: str | None = None, source: 
 def compare_with_torch(model, ckpt: dict, path: Path, backend: str) -> float:
     """Largest absolute difference between ``backend`` on ``path`` and torch, over every map,
     on the export's example inputs."""
-    from .backends import TorchNetwork, load_network
+    from .backends import load_network
 
     inputs = example_inputs(model, ckpt["config_obj"])
     ref = TorchNetwork(model)(*inputs)

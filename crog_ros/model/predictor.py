@@ -59,7 +59,7 @@ from .config import CROGConfig
 from .language_prior import prior_for
 from .names import DEFAULT_THRESHOLD, NameResolver, Substitution
 from .selector import ObjectSelector, select_object
-from .sentence_encoder import SentenceVectors
+from .sentence_encoder import SentenceVectors, shared_encoder
 from .tokenizer import TruncationWarning, tokenize_with_flags
 from .transforms import (
     CLIP_MEAN,
@@ -265,8 +265,8 @@ class Predictor:
         # days); the encoder loads here, so a missing one fails at start, not at a request
         self.sentence_vectors = None
         if getattr(self.model, "prior", None) is not None:
-            self.sentence_vectors = SentenceVectors(max_entries=SENTENCE_CACHE, batch_size=None)
-            self.sentence_vectors.encoder  # noqa: B018 - load now
+            self.sentence_vectors = SentenceVectors(shared_encoder(), max_entries=SENTENCE_CACHE,
+                                                    batch_size=None)
         self.object_words = set((checkpoint or {}).get("object_words") or ()) or None
         self.checkpoint_meta = {k: v for k, v in (checkpoint or {}).items()
                                 if k not in ("state_dict", "selector_state", "optimizer",

@@ -3,7 +3,7 @@
 five phrasings of mine, through the name resolver as the perception node does; found = mask
 IoU >= 0.5. From the repository root:
 
-    .venv/bin/python docs/language_prior_s20/own_words.py [PRIOR_CHECKPOINT]
+    .venv/bin/python docs/language_prior_s20/own_words.py PRIOR_CHECKPOINT
 """
 import json
 import sys
@@ -38,7 +38,9 @@ def found_counts(pred: Predictor, scenes) -> dict[str, str]:
 
 
 def main() -> None:
-    prior = sys.argv[1] if len(sys.argv) > 1 else "/work/runs_s20/crog_cpu_default.pt"
+    if len(sys.argv) != 2:
+        raise SystemExit(__doc__)
+    prior = sys.argv[1]  # session 20 ran it on /work/runs_s20/crog_cpu_default.pt
     scenes = render_scenes(range(300, 310), look="full")
     models = {"shipped": "models/crog_cpu_default.pt", "prior_s20": prior}
     print(json.dumps({name: found_counts(Predictor.load(path, backend="openvino"), scenes)
