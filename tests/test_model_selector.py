@@ -300,3 +300,48 @@ def test_shipped_model_calls_the_mug_ambiguous_with_two_mugs_and_not_the_black_m
 
 
 TWO_MUG_SCENES = 4
+
+
+def _bowls_the_mask_half_sees():
+    """Two bowls; the network's mask lights only the left one, its category head both."""
+    prob = np.zeros((GRID, GRID), np.float32)
+    prob[disc(8, 20)] = 0.9
+    category = np.zeros((GRID // 2, GRID // 2), np.float32)  # stride 8
+    category[disc(4, 10, 2, GRID // 2)] = 0.9
+    category[disc(16, 10, 2, GRID // 2)] = 0.8
+    return prob, category
+
+
+def test_candidates_include_the_named_category_s_objects_the_mask_left_out():
+    prob, category = _bowls_the_mask_half_sees()
+    maps = {"mask": prob, "category": category}
+    assert len(S.object_candidates(maps)) == 1  # off: the mask's parts only
+    parts = S.object_candidates(maps, category_threshold=0.3)
+    assert len(parts) == 2 and parts[0][20, 8] and parts[1][20, 32]  # the mask's part first
+    assert len(S.object_candidates(maps, category_threshold=0.95)) == 1
+    feats = S.candidate_features(parts, maps)
+    assert np.isfinite(feats).all()  # a part with no mask probability still has a centre
+    col = {name: i for i, name in enumerate(S.FEATURES)}
+    assert feats[1, col["mean_prob"]] == 0 and feats[1, col["cx"]] > 0.7
+
+
+def test_the_selector_can_pick_an_object_the_mask_missed_and_outlines_it(fitted):
+    sel, _ = fitted
+    cfg = get_preset("crog-tiny", input_size=160)
+    h, w = 120, 160
+    oa = output_affine(letterbox_affine(h, w, cfg.model.input_size)[0], 4)
+    prob, category = _bowls_the_mask_half_sees()
+    toks = tokenize_with_flags(["pick the rightmost bowl"], 17, warn=False)[0]
+    text = sel.encode_text(toks)[0].detach().numpy()
+    maps = {"mask": prob, "category": category}
+    left = postprocess(maps, oa, (h, w), cfg, selector=sel, selector_text=text).mask
+    assert left.any() and np.nonzero(left)[1].mean() < w / 2  # off: the one part it has
+    on = cfg.replace(decode__category_candidates=0.3)
+    right = postprocess(maps, oa, (h, w), on, selector=sel, selector_text=text).mask
+    assert right.any() and np.nonzero(right)[1].mean() > w / 2
+    assert 0.5 < right.sum() / left.sum() < 2  # the category map's outline, not one cell
+
+
+def test_category_candidates_is_a_threshold():
+    with pytest.raises(ValueError, match="category_candidates"):
+        get_preset("crog-tiny", {"decode.category_candidates": 1.5})

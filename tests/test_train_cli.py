@@ -242,3 +242,41 @@ def test_checkpoint_records_the_training_vocabulary(trained):
     assert int((vocab.map(odd) == UNK_ID).sum()) >= 1
     assert vocab.words and (tuple(seen[0, 2:3].tolist()) in vocab.words)  # "pick", whole
     assert ck["object_words"] and "apple" in ck["object_words"]
+
+
+def test_a_refitted_selector_keeps_what_the_network_s_checkpoint_records(tmp_path):
+    """`crog fit-selector` writes the network with a new selector: the name resolver's catalog
+    names, the vocabulary and the recipe's record must come along (a refit that dropped them
+    left `crog evaluate` failing with "no catalog names")."""
+    from crog_ros.model.checkpoint import (
+        model_from_checkpoint,
+        save_checkpoint,
+        vocabulary_from_checkpoint,
+    )
+    from crog_ros.model.crog import CROG
+    from crog_ros.model.fit_selector import write_refit
+    from crog_ros.model.predictor import training_names
+    from crog_ros.model.presets import get_preset
+    from crog_ros.model.selector import ObjectSelector
+
+    cfg = get_preset("crog-tiny", aux_weight=0.5, category_classes=3, proj_skip=(8, 4),
+                     category_prior=True)
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "net.pt", CROG(cfg), cfg, vocabulary=[320, 1125],
+                    object_words=["box", "mug"], object_names=["box", "mug", "cup"],
+                    train_state={"stage": "done"}, metrics={"val": {"miou": 1.0}, "test": 2})
+    net, cfg, raw = model_from_checkpoint(tmp_path / "net.pt")
+    m = cfg.model
+    info = {"train_ambiguous": 3, "ambiguity_ratio": 0.4, "val": {"all": {}}, "history": []}
+    write_refit(tmp_path / "refit.pt", tmp_path / "net.pt",
+                raw, net, cfg.replace(decode__category_candidates=0.3),
+                ObjectSelector(m.vocab_size, m.selector_embed, m.selector_hidden), info)
+    new = load_checkpoint(tmp_path / "refit.pt")
+    assert training_names(new, new["object_words"]) == ["box", "mug", "cup"]
+    assert {320, 1125} <= set(new["vocabulary"])
+    assert vocabulary_from_checkpoint(new).to_list() == vocabulary_from_checkpoint(raw).to_list()
+    assert new["train_state"] == {"stage": "done"}
+    assert new["metrics"]["val"] == {"miou": 1.0} and "test" not in new["metrics"]
+    dec = new["config_obj"].decode
+    assert dec.object_selector and dec.detect_ambiguity and dec.ambiguity_ratio == 0.4
+    assert dec.category_candidates == 0.3

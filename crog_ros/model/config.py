@@ -134,6 +134,11 @@ class DecodeConfig:
     detect_ambiguity: bool = False
     # set by the selector fit from val (recipe.ambiguity_false_alarm_pct)
     ambiguity_ratio: float = 0.5
+    # > 0: the selector's candidates also include the objects of the named category whose
+    # category match exceeds this but that the mask left out (selector.object_candidates);
+    # 0 = mask parts only. A selector is fitted on the candidates it will see, so this is set
+    # before the fit and recorded with it
+    category_candidates: float = 0.0
 
 
 @dataclass
@@ -202,6 +207,8 @@ class CROGConfig:
             raise ValueError("recipe.ambiguity_false_alarm_pct must be in [0, 100)")
         if not 0.0 < self.decode.ambiguity_ratio <= 1.0:
             raise ValueError("decode.ambiguity_ratio must be in (0, 1]")
+        if not 0.0 <= self.decode.category_candidates < 1.0:
+            raise ValueError("decode.category_candidates must be in [0, 1) (0 = off)")
         if self.recipe.batch_size < 2:
             raise ValueError("recipe.batch_size must be at least 2 (BatchNorm)")
         return self

@@ -37,7 +37,7 @@ from .selector import (
     NUM_FEATURES,
     ObjectSelector,
     candidate_features,
-    candidates,
+    object_candidates,
 )
 from .vocab import augment_tokens
 
@@ -47,10 +47,11 @@ log = logging.getLogger(__name__)
 
 @torch.inference_mode()
 def collect(model, ds, batch_size: int = 16, progress: bool = True,
-            vocabulary=None) -> dict[str, np.ndarray]:
+            vocabulary=None, category_threshold: float = 0.0) -> dict[str, np.ndarray]:
     """Candidates of the frozen ``model`` on every expression of the CROGTrainDataset ``ds``:
     ``feats`` (N, K, F), ``valid`` (N, K), ``iou`` (N, K), ``tokens`` (N, L; mapped to the
-    training ``vocabulary`` when given, as the predictor does), ``family`` (N,)."""
+    training ``vocabulary`` when given, as the predictor does), ``family`` (N,).
+    ``category_threshold``: ``decode.category_candidates`` (selector.object_candidates)."""
     from .transforms import CROGTrainDataset, normalize_batch
 
     model.eval()
@@ -77,7 +78,8 @@ def collect(model, ds, batch_size: int = 16, progress: bool = True,
                 if name == "mask" or name in MATCH_MAPS}
         gt = items["targets"][:, 0].numpy() > 127  # quantised stride-4 mask
         for j, i in enumerate(items["index"].tolist()):
-            parts = candidates(maps["mask"][j])
+            parts = object_candidates({k_: v[j] for k_, v in maps.items()},
+                                      category_threshold)
             if not parts:
                 continue
             m = len(parts)
@@ -249,6 +251,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--false-alarm-pct", type=float, default=None,
                    help="recipe.ambiguity_false_alarm_pct: decode.ambiguity_ratio is set so that "
                    "at most this %% of the val split's unique expressions are called ambiguous")
+    p.add_argument("--category-candidates", type=float, default=None, metavar="T",
+                   help="decode.category_candidates for the new selector: also offer it the "
+                   "objects of the named category (category match > T) that the mask left "
+                   "out; 0 = mask parts only (default: the checkpoint's value)")
     p.add_argument("--calibrate-only", action="store_true",
                    help="keep the checkpoint's selector; only recalibrate "
                    "decode.ambiguity_ratio on val and write the checkpoint to --out")
@@ -272,7 +278,8 @@ def fit_object_selector(net, cfg, data, version: str = "multiple", vocabulary=No
     for split in ("train", "val"):
         ds = open_split(data, split, version, cfg, keep_eval=split == "val",
                         max_samples=max_samples, cache_dir=cache_dir, progress=progress)
-        splits[split] = collect(net, ds, batch_size, progress, vocabulary)
+        splits[split] = collect(net, ds, batch_size, progress, vocabulary,
+                                cfg.decode.category_candidates)
     names = category_names(data)
     splits["train"] = add_ambiguous(splits["train"], names, m.word_len, vocabulary)
     val_ambiguous = add_ambiguous(splits["val"], names, m.word_len, vocabulary)
@@ -375,7 +382,8 @@ def calibrate_only(args, path: Path, net, cfg, raw: dict, vocabulary) -> dict:
         raise ValueError("--calibrate-only needs a false-alarm bound > 0 (--false-alarm-pct)")
     ds = open_split(args.data, "val", args.version, cfg, keep_eval=True,
                     max_samples=args.max_samples, cache_dir=args.cache_dir)
-    val = add_ambiguous(collect(net, ds, args.batch_size, True, vocabulary),
+    val = add_ambiguous(collect(net, ds, args.batch_size, True, vocabulary,
+                                cfg.decode.category_candidates),
                         category_names(args.data), cfg.model.word_len, vocabulary)
     ratio, stats = ambiguity_fit(selector, val, cfg)
     metrics = dict(raw.get("metrics") or {})
@@ -386,8 +394,34 @@ def calibrate_only(args, path: Path, net, cfg, raw: dict, vocabulary) -> dict:
     return stats
 
 
+def write_refit(out, path: Path, raw: dict, net, cfg, selector: ObjectSelector,
+                info: dict) -> Path:
+    """The network of checkpoint ``path`` (loaded as ``raw``) with a newly fitted ``selector``,
+    written to ``out``. Everything the network's checkpoint records about its training stays:
+    the vocabulary, the catalog's object words and names (the name resolver maps a person's
+    names onto them) and the recipe's record; of the metrics, the network's validation figures
+    stay and the selector's are the new one's."""
+    from .checkpoint import save_checkpoint, vocabulary_from_checkpoint
+
+    cfg = cfg.replace(decode__object_selector=True,
+                      decode__detect_ambiguity=info["train_ambiguous"] > 0,
+                      decode__ambiguity_ratio=info["ambiguity_ratio"])
+    recipe = dict(raw.get("data_recipe") or {})
+    recipe["selector"] = {"network": str(path),
+                          **{k: v for k, v in info.items() if k not in ("val", "history")}}
+    # the network's own training figures stay true; evaluations with the old selector do not
+    metrics = {k: v for k, v in (raw.get("metrics") or {}).items() if k in ("val", "epoch")}
+    metrics.update(selector_val=info["val"], selector_history=info["history"])
+    return save_checkpoint(out, net, cfg, data_recipe=recipe, metrics=metrics,
+                           epoch=raw.get("epoch"), half=True, selector=selector,
+                           vocabulary=vocabulary_from_checkpoint(raw),
+                           object_words=raw.get("object_words"),
+                           object_names=raw.get("object_names"),
+                           train_state=raw.get("train_state"))
+
+
 def run(args) -> int:
-    from .checkpoint import model_from_checkpoint, save_checkpoint, vocabulary_from_checkpoint
+    from .checkpoint import model_from_checkpoint, vocabulary_from_checkpoint
     from .predictor import default_checkpoint_path
 
     if args.threads:
@@ -398,6 +432,11 @@ def run(args) -> int:
     vocabulary = vocabulary_from_checkpoint(raw)
     if args.false_alarm_pct is not None:
         cfg = cfg.replace(recipe__ambiguity_false_alarm_pct=args.false_alarm_pct)
+    if args.category_candidates is not None:
+        if args.calibrate_only:
+            raise ValueError("--category-candidates changes what the selector chooses from: "
+                             "refit it (without --calibrate-only)")
+        cfg = cfg.replace(decode__category_candidates=args.category_candidates)
     if args.calibrate_only:
         stats = calibrate_only(args, path, net, cfg, raw, vocabulary)
         print(json.dumps({"out": args.out, "ambiguity": stats,
@@ -406,16 +445,7 @@ def run(args) -> int:
     selector, info = fit_object_selector(
         net, cfg, args.data, args.version, vocabulary, args.epochs, args.lr, args.seed,
         args.max_samples, args.batch_size, args.cache_dir)
-    cfg = cfg.replace(decode__object_selector=True,
-                     decode__detect_ambiguity=info["train_ambiguous"] > 0,
-                     decode__ambiguity_ratio=info["ambiguity_ratio"])
-    recipe = dict(raw.get("data_recipe") or {})
-    recipe["selector"] = {"network": str(path),
-                          **{k: v for k, v in info.items() if k not in ("val", "history")}}
-    metrics = {"selector_val": info["val"], "selector_history": info["history"]}
-    save_checkpoint(args.out, net, cfg, data_recipe=recipe, metrics=metrics,
-                    epoch=raw.get("epoch"), half=True, selector=selector,
-                    vocabulary=vocabulary)
+    write_refit(args.out, path, raw, net, cfg, selector, info)
     print(json.dumps({"out": args.out, "val": info["val"],
                       "seconds": round(time.time() - t0, 1)}, indent=2))
     return 0

@@ -6,8 +6,11 @@ leftmost bowl" its mask lights every bowl, and keeping the most probable part is
 them (the model card has the measurements). The selector makes that comparison explicit:
 
 1. candidates = connected parts of the stride-4 mask probability above ``CANDIDATE_THRESHOLD``
-   (low, so an object the network ranked second is still a candidate), largest first, at most
-   ``MAX_CANDIDATES``;
+   (low, so an object the network ranked second is still a candidate), largest first, and,
+   where the decoding asks for it (``decode.category_candidates``), the parts of the category
+   match map that no mask part covers: for "the peach in front of the sponge" the mask often
+   lights one peach and leaves the meant one far below any threshold, while the category head
+   still sees every peach; at most ``MAX_CANDIDATES`` in all;
 2. per candidate, :data:`FEATURES` (below): how strongly the network and its category /
    instance heads back it, where it lies (and where among the candidates: extremes for
    "leftmost", "closest"), and where it lies relative to the anchor the anchor head found
@@ -52,6 +55,25 @@ def candidates(prob: np.ndarray, threshold: float = CANDIDATE_THRESHOLD,
     return [labels == k for k in order]
 
 
+def object_candidates(maps: dict[str, np.ndarray], category_threshold: float = 0.0,
+                      max_candidates: int = MAX_CANDIDATES) -> list[np.ndarray]:
+    """The candidate objects of one expression's maps (stride 4): the parts of the mask
+    probability (:func:`candidates`), then, with ``category_threshold`` > 0, the parts of the
+    category match map above it that lie mostly (> 80 %) outside every mask part."""
+    prob = maps["mask"]
+    parts = candidates(prob, CANDIDATE_THRESHOLD, max_candidates)
+    category = maps.get("category") if category_threshold > 0 else None
+    if category is None or len(parts) >= max_candidates:
+        return parts
+    covered = np.zeros(prob.shape, bool)
+    for p in parts:
+        covered |= p
+    for p in candidates(_upsample(category, prob.shape), category_threshold, max_candidates):
+        if (p & covered).sum() <= 0.2 * p.sum():
+            parts.append(p)
+    return parts[:max_candidates]
+
+
 def _upsample(m: np.ndarray | None, shape) -> np.ndarray | None:
     if m is None:
         return None
@@ -74,8 +96,12 @@ def _anchor_box(anchor: np.ndarray | None):
 
 
 def _centre(xs, ys, weights, w: int, h: int) -> tuple[float, float]:
-    """Weighted centre of pixels, as fractions of a (h, w) grid."""
-    total = weights.sum()
+    """Weighted centre of pixels, as fractions of a (h, w) grid; the plain centre where the
+    weights are all zero (a part found by the category map alone can have no mask
+    probability in it)."""
+    total = float(weights.sum())
+    if total <= 1e-12:
+        weights, total = np.ones_like(weights), float(len(weights))
     return float((xs * weights).sum() / total) / w, float((ys * weights).sum() / total) / h
 
 
@@ -183,20 +209,28 @@ class Selection:
 
 
 def select_object(maps: dict[str, np.ndarray], selector: ObjectSelector, text: np.ndarray,
-                  min_peak: float = 0.0) -> Selection:
-    """The stride-4 mask probability gated to the selector's candidate. Unchanged when there
+                  min_peak: float = 0.0, category_threshold: float = 0.0) -> Selection:
+    """The stride-4 mask probability gated to the selector's candidate (the category match map
+    gated to it where the mask stays under ``min_peak`` on it). Unchanged when there
     are fewer than two candidates or no probability reaches ``min_peak`` (the mask threshold:
     where the network found nothing, the selector must not lift a faint part into an object).
-    ``text``: ``selector.encode_text`` of the expression's tokens."""
+    ``text``: ``selector.encode_text`` of the expression's tokens; ``category_threshold``:
+    :func:`object_candidates`."""
     prob = maps["mask"]
     none = Selection(prob, [], np.zeros(0, np.float32))
     if float(prob.max(initial=0.0)) < min_peak:
         return none
-    parts = candidates(prob)
+    parts = object_candidates(maps, category_threshold)
     if len(parts) < 2:
         return none
     weights = selector.weights(text, candidate_features(parts, maps))
-    return Selection(gate_to(prob, parts[int(np.argmax(weights))]), parts, weights)
+    part = parts[int(np.argmax(weights))]
+    shape_of = prob
+    if float(prob[part].max()) < min_peak and maps.get("category") is not None:
+        # the network's mask hardly reaches this object: its outline comes from the category
+        # match, which does
+        shape_of = _upsample(maps["category"], prob.shape)
+    return Selection(gate_to(shape_of, part), parts, weights)
 
 
 def gate_to(prob: np.ndarray, part: np.ndarray) -> np.ndarray:
