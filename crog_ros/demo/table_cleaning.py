@@ -199,10 +199,15 @@ class Demo:
             self.oracle = OraclePerception(self.client, self.args.checkpoint)
         self.wait_ready(list(NODES), self.args.startup_timeout)
 
-    READY_TOPICS = {"perception": "/instruction", "grasp_executor": "/crog/grasps"}
+    # what each node must have subscribed to before a trial starts: the executor reads the
+    # depth frame of the grasp's own stamp, so a trial sent before its depth subscription is
+    # up fails on a frame it never received (session 21's first trial did)
+    READY_TOPICS = {"perception": ("/instruction",),
+                    "grasp_executor": ("/crog/grasps", "/camera/depth/image_raw")}
 
     def _endpoints(self) -> dict[str, set]:
-        return {n: self.client.subscriber_gids(t, n) for n, t in self.READY_TOPICS.items()}
+        return {n: set().union(*(self.client.subscriber_gids(t, n) for t in topics))
+                for n, topics in self.READY_TOPICS.items()}
 
     def _ready(self, name: str, since: float, stale: dict) -> bool:
         """Up = the arm serves and renders frames after `since`; the others have subscribed
@@ -211,8 +216,9 @@ class Demo:
         if name == "arm":
             return c.services_ready() and c.frames_since(since) > 0
         if name in self.READY_TOPICS:
-            fresh = c.subscriber_gids(self.READY_TOPICS[name], name) - stale.get(name, set())
-            return bool(fresh) and (name != "perception" or c.perception_listening())
+            old = stale.get(name, set())
+            fresh = all(c.subscriber_gids(t, name) - old for t in self.READY_TOPICS[name])
+            return fresh and (name != "perception" or c.perception_listening())
         return True
 
     def wait_ready(self, names: list[str], timeout: float, since: float = 0.0,
