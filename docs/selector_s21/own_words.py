@@ -1,5 +1,5 @@
 """Own-words check of session 21: two selectors on one network, on rendered cluttered scenes of
-the less tidy world (seeds 400-429, look "full", one distractor of a chosen category, so at
+the less tidy world (seeds 400-499, look "full", one distractor of a chosen category, so at
 least one category has two objects), for the objects that share their category with another.
 Phrasings of mine, never in training or tuning, read through the name resolver as the
 perception node does; found = mask IoU >= 0.5. A phrase is asked only where the scene graph
@@ -67,7 +67,7 @@ def found_counts(pred: Predictor, scenes) -> dict:
 def main() -> None:
     if len(sys.argv) not in (2, 3):
         raise SystemExit(__doc__)
-    scenes = render_scenes(range(400, 430), distractors=1, mode="cluttered", look="full")
+    scenes = render_scenes(range(400, 500), distractors=1, mode="cluttered", look="full")
     models = {"old": sys.argv[1],
               "new": sys.argv[2] if len(sys.argv) == 3 else "models/crog_cpu_default.pt"}
     print(json.dumps({name: found_counts(Predictor.load(path, backend="openvino"), scenes)
