@@ -162,11 +162,9 @@ def test_selector_lives_beside_the_network_and_in_its_checkpoint(tmp_path):
 def test_shipped_selector_tells_objects_of_one_category_apart():
     """Location and relation instructions for every object that admits one, on rendered
     scenes with same-category distractors: the shipped network alone guesses among the
-    objects of the named category, with its selector it picks the target (session-4 model:
-    19 instructions on these 4 scenes, 16 grounded with the selector, 5 without; the
-    session-7 and session-10 selectors failed it, session 13's passes; session 15's model,
-    better on the 2,116-expression test split, grounds 13 with and 7 without: the bar is two
-    thirds since then, one instruction below the 70 % it was)."""
+    objects of the named category, with its selector it picks the target. Bars: two thirds
+    grounded, and a quarter of the instructions more than without the selector (the figures
+    of each shipped selector: models/README.md, "The selector's candidates")."""
     from scenes import render_scenes
 
     from crog_ros.data.expressions import generate_expression
@@ -190,11 +188,13 @@ def test_shipped_selector_tells_objects_of_one_category_apart():
                 target = seg == expr.target_uid
                 for name, pred in (("with", with_sel), ("without", without)):
                     grounded[name] += mask_iou(pred.predict(rgb, expr.text).mask, target) >= 0.5
-    assert n >= 12, n
-    assert grounded["with"] >= 2 * n / 3 and grounded["with"] >= grounded["without"] + 4, grounded
+    assert n >= 40, n
+    assert grounded["with"] >= 2 * n / 3, (grounded, n)
+    assert grounded["with"] >= grounded["without"] + n / 4, (grounded, n)
 
 
-SHIPPED_SCENES = 4
+# 56 instructions: on fewer, one instruction more or less moves the share by several percent
+SHIPPED_SCENES = 12
 
 
 def test_selector_does_not_lift_faint_parts_where_the_network_found_nothing(fitted):
