@@ -201,7 +201,7 @@ class Demo:
 
     # what each node must have subscribed to before a trial starts: the executor reads the
     # depth frame of the grasp's own stamp, so a trial sent before its depth subscription is
-    # up fails on a frame it never received (session 21's first trial did)
+    # up fails on a frame it never received
     READY_TOPICS = {"perception": ("/instruction",),
                     "grasp_executor": ("/crog/grasps", "/camera/depth/image_raw")}
 

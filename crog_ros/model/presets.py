@@ -33,7 +33,8 @@ PRESETS: dict[str, dict] = {
             loss_weights={"qua": 2.0, "sin": 1.0, "cos": 1.0, "wid": 1.0}, mask_dice_weight=1.0,
             grasp_fg_weight=10.0, grasp_region_loss=True, aux_weight=0.5),
         # category_candidates: the selector also chooses among the named category's objects
-        # that the mask left out (selector.object_candidates; model card, session 21)
+        # that the mask left out (selector.object_candidates; models/README.md, "The
+        # selector's candidates")
         "decode": dict(grasp_threshold=0.2, category_candidates=0.3),
         "recipe": dict(
             epochs=36, milestones=(30,), lr=1e-3, backbone_lr_mult=1.0, batch_size=8,

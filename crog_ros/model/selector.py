@@ -35,6 +35,9 @@ from .context import MATCH_MAPS
 CANDIDATE_THRESHOLD = 0.1
 MAX_CANDIDATES = 8
 ANCHOR_THRESHOLD = 0.5
+# a category-map part that shares more than this fraction of its cells with the mask's parts
+# is one of the objects the mask already offers
+CATEGORY_PART_OVERLAP = 0.2
 FEATURES = (
     "mean_prob", "max_prob", "mean_prob_rel", "log_area_rel", "category", "instance",
     "cx", "cy", "bottom", "from_left", "from_right", "from_top", "from_bottom",
@@ -59,7 +62,8 @@ def object_candidates(maps: dict[str, np.ndarray], category_threshold: float = 0
                       max_candidates: int = MAX_CANDIDATES) -> list[np.ndarray]:
     """The candidate objects of one expression's maps (stride 4): the parts of the mask
     probability (:func:`candidates`), then, with ``category_threshold`` > 0, the parts of the
-    category match map above it that lie mostly (> 80 %) outside every mask part."""
+    category match map above it that lie mostly outside every mask part
+    (``CATEGORY_PART_OVERLAP``)."""
     prob = maps["mask"]
     parts = candidates(prob, CANDIDATE_THRESHOLD, max_candidates)
     category = maps.get("category") if category_threshold > 0 else None
@@ -69,7 +73,7 @@ def object_candidates(maps: dict[str, np.ndarray], category_threshold: float = 0
     for p in parts:
         covered |= p
     for p in candidates(_upsample(category, prob.shape), category_threshold, max_candidates):
-        if (p & covered).sum() <= 0.2 * p.sum():
+        if (p & covered).sum() <= CATEGORY_PART_OVERLAP * p.sum():
             parts.append(p)
     return parts[:max_candidates]
 
