@@ -168,7 +168,7 @@ def bench_selector(pred: Predictor, rgb, text: str, iters: int) -> dict:
     ts = []
     for _ in range(iters):
         t = time.perf_counter()
-        select_object(act, pred.selector, act["selector_text"])
+        select_object(act, pred.selector, act["selector_text"], pred.cfg.decode)
         ts.append(time.perf_counter() - t)
     return {"candidates": 3, **stats(ts)}
 

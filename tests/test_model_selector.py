@@ -88,6 +88,21 @@ def test_features_say_where_a_part_lies_among_the_others_and_to_the_anchor():
     assert f[0, col["anchor_cos"]] == pytest.approx(-1, abs=0.1)
 
 
+def test_a_faint_anchor_places_the_relation_only_under_a_lower_anchor_threshold():
+    prob = np.zeros((GRID, GRID), np.float32)
+    parts = [disc(8, 20), disc(30, 20)]
+    for p in parts:
+        prob[p] = 0.6
+    anchor = np.zeros((GRID // 2, GRID // 2), np.float32)
+    anchor[8:12, 8:12] = 0.4  # the anchor head is unsure of the cup
+    maps = {"mask": prob, "anchor": anchor}
+    col = S.FEATURES.index("anchor_found")
+    assert not S.candidate_features(parts, maps)[:, col].any()  # the old selectors' 0.5
+    faint = S.candidate_features(parts, maps, anchor_threshold=0.3)
+    assert faint[:, col].all()
+    assert faint[0, S.FEATURES.index("anchor_dx")] < 0 < faint[1, S.FEATURES.index("anchor_dx")]
+
+
 def test_gate_keeps_the_part_and_lifts_its_peak():
     prob = np.zeros((GRID, GRID), np.float32)
     a, b = disc(8, 8), disc(30, 30)
@@ -345,3 +360,7 @@ def test_the_selector_can_pick_an_object_the_mask_missed_and_outlines_it(fitted)
 def test_category_candidates_is_a_threshold():
     with pytest.raises(ValueError, match="category_candidates"):
         get_preset("crog-tiny", {"decode.category_candidates": 1.5})
+    with pytest.raises(ValueError, match="anchor_threshold"):
+        get_preset("crog-tiny", {"decode.anchor_threshold": 0.0})
+    # a checkpoint written before the field existed reads what its selector was fitted on
+    assert get_preset("crog-cpu").decode.anchor_threshold == 0.5

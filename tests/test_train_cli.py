@@ -269,7 +269,8 @@ def test_a_refitted_selector_keeps_what_the_network_s_checkpoint_records(tmp_pat
     m = cfg.model
     info = {"train_ambiguous": 3, "ambiguity_ratio": 0.4, "val": {"all": {}}, "history": []}
     write_refit(tmp_path / "refit.pt", tmp_path / "net.pt",
-                raw, net, cfg.replace(decode__category_candidates=0.3),
+                raw, net, cfg.replace(decode__category_candidates=0.3,
+                                      decode__anchor_threshold=0.3),
                 ObjectSelector(m.vocab_size, m.selector_embed, m.selector_hidden), info)
     new = load_checkpoint(tmp_path / "refit.pt")
     assert training_names(new, new["object_words"]) == ["box", "mug", "cup"]
@@ -279,4 +280,4 @@ def test_a_refitted_selector_keeps_what_the_network_s_checkpoint_records(tmp_pat
     assert new["metrics"]["val"] == {"miou": 1.0} and "test" not in new["metrics"]
     dec = new["config_obj"].decode
     assert dec.object_selector and dec.detect_ambiguity and dec.ambiguity_ratio == 0.4
-    assert dec.category_candidates == 0.3
+    assert dec.category_candidates == 0.3 and dec.anchor_threshold == 0.3

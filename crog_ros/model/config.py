@@ -139,6 +139,11 @@ class DecodeConfig:
     # 0 = mask parts only. A selector is fitted on the candidates it will see, so this is set
     # before the fit and recorded with it
     category_candidates: float = 0.0
+    # the selector's relation features are measured from the anchor map's most massive part
+    # over this (selector.candidate_features); like category_candidates it shapes what a
+    # selector is fitted on, so it is fixed before the fit. 0.5 is what selectors fitted
+    # before the field existed saw
+    anchor_threshold: float = 0.5
 
 
 @dataclass
@@ -209,6 +214,8 @@ class CROGConfig:
             raise ValueError("decode.ambiguity_ratio must be in (0, 1]")
         if not 0.0 <= self.decode.category_candidates < 1.0:
             raise ValueError("decode.category_candidates must be in [0, 1) (0 = off)")
+        if not 0.0 < self.decode.anchor_threshold < 1.0:
+            raise ValueError("decode.anchor_threshold must be in (0, 1)")
         if self.recipe.batch_size < 2:
             raise ValueError("recipe.batch_size must be at least 2 (BatchNorm)")
         return self

@@ -30,6 +30,7 @@ import torch.nn.functional as F
 
 from crog_ros.data.ocid import IGNORE_CLASS
 
+from .config import DecodeConfig, apply_overrides
 from .context import MATCH_MAPS
 from .language_prior import prior_for
 from .selector import (
@@ -47,13 +48,15 @@ log = logging.getLogger(__name__)
 
 @torch.inference_mode()
 def collect(model, ds, batch_size: int = 16, progress: bool = True,
-            vocabulary=None, category_threshold: float = 0.0) -> dict[str, np.ndarray]:
+            vocabulary=None, decode: DecodeConfig | None = None) -> dict[str, np.ndarray]:
     """Candidates of the frozen ``model`` on every expression of the CROGTrainDataset ``ds``:
     ``feats`` (N, K, F), ``valid`` (N, K), ``iou`` (N, K), ``tokens`` (N, L; mapped to the
     training ``vocabulary`` when given, as the predictor does), ``family`` (N,).
-    ``category_threshold``: ``decode.category_candidates`` (selector.object_candidates)."""
+    ``decode``: the decoding the selector will run with (its ``category_candidates`` and
+    ``anchor_threshold`` shape the candidates and their features; default: DecodeConfig())."""
     from .transforms import CROGTrainDataset, normalize_batch
 
+    decode = decode or DecodeConfig()
     model.eval()
     n, k = len(ds), MAX_CANDIDATES
     tokens = torch.as_tensor(np.asarray(ds.tokens, np.int64))
@@ -78,12 +81,12 @@ def collect(model, ds, batch_size: int = 16, progress: bool = True,
                 if name == "mask" or name in MATCH_MAPS}
         gt = items["targets"][:, 0].numpy() > 127  # quantised stride-4 mask
         for j, i in enumerate(items["index"].tolist()):
-            parts = object_candidates({k_: v[j] for k_, v in maps.items()},
-                                      category_threshold)
+            own = {k_: v[j] for k_, v in maps.items()}
+            parts = object_candidates(own, decode.category_candidates)
             if not parts:
                 continue
             m = len(parts)
-            out["feats"][i, :m] = candidate_features(parts, {k_: v[j] for k_, v in maps.items()})
+            out["feats"][i, :m] = candidate_features(parts, own, decode.anchor_threshold)
             out["valid"][i, :m] = True
             for c, p in enumerate(parts):
                 union = np.logical_or(p, gt[j]).sum()
@@ -255,6 +258,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="decode.category_candidates for the new selector: also offer it the "
                    "objects of the named category (category match > T) that the mask left "
                    "out; 0 = mask parts only (default: the checkpoint's value)")
+    p.add_argument("--anchor-threshold", type=float, default=None, metavar="T",
+                   help="decode.anchor_threshold for the new selector: its relation features "
+                   "are measured from the anchor map's part over T (default: the "
+                   "checkpoint's value)")
     p.add_argument("--calibrate-only", action="store_true",
                    help="keep the checkpoint's selector; only recalibrate "
                    "decode.ambiguity_ratio on val and write the checkpoint to --out")
@@ -278,8 +285,7 @@ def fit_object_selector(net, cfg, data, version: str = "multiple", vocabulary=No
     for split in ("train", "val"):
         ds = open_split(data, split, version, cfg, keep_eval=split == "val",
                         max_samples=max_samples, cache_dir=cache_dir, progress=progress)
-        splits[split] = collect(net, ds, batch_size, progress, vocabulary,
-                                cfg.decode.category_candidates)
+        splits[split] = collect(net, ds, batch_size, progress, vocabulary, cfg.decode)
     names = category_names(data)
     splits["train"] = add_ambiguous(splits["train"], names, m.word_len, vocabulary)
     val_ambiguous = add_ambiguous(splits["val"], names, m.word_len, vocabulary)
@@ -382,8 +388,7 @@ def calibrate_only(args, path: Path, net, cfg, raw: dict, vocabulary) -> dict:
         raise ValueError("--calibrate-only needs a false-alarm bound > 0 (--false-alarm-pct)")
     ds = open_split(args.data, "val", args.version, cfg, keep_eval=True,
                     max_samples=args.max_samples, cache_dir=args.cache_dir)
-    val = add_ambiguous(collect(net, ds, args.batch_size, True, vocabulary,
-                                cfg.decode.category_candidates),
+    val = add_ambiguous(collect(net, ds, args.batch_size, True, vocabulary, cfg.decode),
                         category_names(args.data), cfg.model.word_len, vocabulary)
     ratio, stats = ambiguity_fit(selector, val, cfg)
     metrics = dict(raw.get("metrics") or {})
@@ -432,11 +437,15 @@ def run(args) -> int:
     vocabulary = vocabulary_from_checkpoint(raw)
     if args.false_alarm_pct is not None:
         cfg = cfg.replace(recipe__ambiguity_false_alarm_pct=args.false_alarm_pct)
-    if args.category_candidates is not None:
+    fitted_on = {f"decode.{name}": value for name, value in (
+        ("category_candidates", args.category_candidates),
+        ("anchor_threshold", args.anchor_threshold)) if value is not None}
+    if fitted_on:
         if args.calibrate_only:
-            raise ValueError("--category-candidates changes what the selector chooses from: "
-                             "refit it (without --calibrate-only)")
-        cfg = cfg.replace(decode__category_candidates=args.category_candidates)
+            raise ValueError("--category-candidates / --anchor-threshold change what the "
+                             "selector chooses from and sees: refit it (without "
+                             "--calibrate-only)")
+        cfg = apply_overrides(cfg, fitted_on)
     if args.calibrate_only:
         stats = calibrate_only(args, path, net, cfg, raw, vocabulary)
         print(json.dumps({"out": args.out, "ambiguity": stats,

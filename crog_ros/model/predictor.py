@@ -170,8 +170,7 @@ def _postprocess(act, out_aff, shape, cfg, top_k, gate_px, single_object, select
     if single_object:
         if selector is not None and selector_text is not None:
             with stage(timer, "selector"):
-                sel = select_object(act, selector, selector_text, min_peak=dc.mask_threshold,
-                                    category_threshold=dc.category_candidates)
+                sel = select_object(act, selector, selector_text, dc)
             stride4 = sel.prob
             if dc.detect_ambiguity:
                 matches = close_matches(sel.parts, sel.weights, dc.ambiguity_ratio)

@@ -30,11 +30,11 @@ import numpy as np
 import torch
 from torch import nn
 
+from .config import DecodeConfig
 from .context import MATCH_MAPS
 
 CANDIDATE_THRESHOLD = 0.1
 MAX_CANDIDATES = 8
-ANCHOR_THRESHOLD = 0.5
 # a category-map part that shares more than this fraction of its cells with the mask's parts
 # is one of the objects the mask already offers
 CATEGORY_PART_OVERLAP = 0.2
@@ -86,12 +86,12 @@ def _upsample(m: np.ndarray | None, shape) -> np.ndarray | None:
     return cv2.resize(m, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
-def _anchor_box(anchor: np.ndarray | None):
-    """(centre x, centre y, top y, left x, right x) of the anchor map's most massive part, as
-    fractions of the grid; None when no pixel reaches ANCHOR_THRESHOLD."""
-    if anchor is None or anchor.max(initial=0.0) < ANCHOR_THRESHOLD:
+def _anchor_box(anchor: np.ndarray | None, threshold: float):
+    """(centre x, centre y, top y, left x, right x) of the anchor map's most massive part over
+    ``threshold``, as fractions of the grid; None when no pixel reaches it."""
+    if anchor is None or anchor.max(initial=0.0) < threshold:
         return None
-    parts = candidates(anchor, ANCHOR_THRESHOLD, MAX_CANDIDATES)
+    parts = candidates(anchor, threshold, MAX_CANDIDATES)
     part = max(parts, key=lambda p: float(anchor[p].sum()))
     h, w = anchor.shape
     ys, xs = np.nonzero(part)
@@ -109,9 +109,12 @@ def _centre(xs, ys, weights, w: int, h: int) -> tuple[float, float]:
     return float((xs * weights).sum() / total) / w, float((ys * weights).sum() / total) / h
 
 
-def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray]) -> np.ndarray:
+def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray],
+                       anchor_threshold: float = DecodeConfig.anchor_threshold) -> np.ndarray:
     """(K, NUM_FEATURES) float32 for the candidate ``parts`` of the stride-4 ``maps["mask"]``;
-    ``maps`` may hold the stride-8 "category", "instance" and "anchor" match maps."""
+    ``maps`` may hold the stride-8 "category", "instance" and "anchor" match maps; the anchor
+    is the anchor map's most massive part over ``anchor_threshold``
+    (``decode.anchor_threshold``)."""
     prob = maps["mask"]
     h, w = prob.shape
     k = len(parts)
@@ -135,7 +138,7 @@ def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray]) -> 
     max_area = max(r["area"] for r in rows)
     rank_x = np.argsort(np.argsort(cx)) / max(k - 1, 1)
     rank_y = np.argsort(np.argsort(cy)) / max(k - 1, 1)
-    anchor = _anchor_box(extra["anchor"])
+    anchor = _anchor_box(extra["anchor"], anchor_threshold)
     for i, r in enumerate(rows):
         f = dict(mean_prob=r["mean_prob"], max_prob=r["max_prob"],
                  mean_prob_rel=r["mean_prob"] / best_mean,
@@ -213,21 +216,23 @@ class Selection:
 
 
 def select_object(maps: dict[str, np.ndarray], selector: ObjectSelector, text: np.ndarray,
-                  min_peak: float = 0.0, category_threshold: float = 0.0) -> Selection:
+                  decode: DecodeConfig) -> Selection:
     """The stride-4 mask probability gated to the selector's candidate (the category match map
-    gated to it where the mask stays under ``min_peak`` on it). Unchanged when there
-    are fewer than two candidates or no probability reaches ``min_peak`` (the mask threshold:
-    where the network found nothing, the selector must not lift a faint part into an object).
-    ``text``: ``selector.encode_text`` of the expression's tokens; ``category_threshold``:
-    :func:`object_candidates`."""
+    gated to it where the mask stays under the mask threshold on it). Unchanged when there
+    are fewer than two candidates or no probability reaches ``decode.mask_threshold`` (where
+    the network found nothing, the selector must not lift a faint part into an object).
+    ``text``: ``selector.encode_text`` of the expression's tokens; ``decode``: the
+    checkpoint's decoding, whose ``category_candidates`` (:func:`object_candidates`) and
+    ``anchor_threshold`` (:func:`candidate_features`) the selector was fitted with."""
     prob = maps["mask"]
+    min_peak = decode.mask_threshold
     none = Selection(prob, [], np.zeros(0, np.float32))
     if float(prob.max(initial=0.0)) < min_peak:
         return none
-    parts = object_candidates(maps, category_threshold)
+    parts = object_candidates(maps, decode.category_candidates)
     if len(parts) < 2:
         return none
-    weights = selector.weights(text, candidate_features(parts, maps))
+    weights = selector.weights(text, candidate_features(parts, maps, decode.anchor_threshold))
     part = parts[int(np.argmax(weights))]
     shape_of = prob
     if float(prob[part].max()) < min_peak and maps.get("category") is not None:
