@@ -33,6 +33,7 @@ perception:
     interop_threads: 0
     top_k: 5
     min_grounding_score: 0.3
+    outline_grasps: true
     single_object: true
     object_selector: true
     name_prior: auto

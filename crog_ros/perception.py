@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from crog_ros.grasp_candidates import geometric_grasps
 from crog_ros.timing import stage
 
 log = logging.getLogger(__name__)
@@ -64,11 +65,15 @@ class PerceptionResult:
 
 class Perception:
     def __init__(self, predictor, top_k: int = 5, min_grounding_score: float = 0.3,
-                 max_chars: int = MAX_INSTRUCTION_CHARS):
+                 max_chars: int = MAX_INSTRUCTION_CHARS, outline_grasps: bool = True):
         self.predictor = predictor
         self.top_k = int(top_k)
         self.min_grounding_score = float(min_grounding_score)
         self.max_chars = int(max_chars)
+        # a found object whose grasp map has no peak over the quality threshold still has a
+        # shape: grasp it across its outline (grasp_candidates.geometric_grasps) rather than
+        # give up on an object the grounding is sure of
+        self.outline_grasps = bool(outline_grasps)
 
     def run(self, rgb: np.ndarray, depth, text: str, timer=None) -> PerceptionResult:
         """``depth``: the registered depth image, its (H, W) shape (CROG reads colour only;
@@ -103,8 +108,15 @@ class Perception:
         if pred.ambiguous:
             raise PerceptionError(f'ambiguous: {len(pred.matches)} objects match '
                                   f'"{instruction}"', matches=pred.matches)
-        if len(pred.grasps) == 0:
-            raise PerceptionError("no grasp above the quality threshold on the referred object")
-        return PerceptionResult(instruction=instruction, mask=pred.mask,
-                                grasps=np.asarray(pred.grasps)[: self.top_k],
+        grasps = np.asarray(pred.grasps)[: self.top_k]
+        if len(grasps) == 0 and self.outline_grasps:
+            grasps = geometric_grasps(pred.mask, max_grasps=self.top_k)
+            if len(grasps):
+                warnings.append(f"no network grasp above the quality threshold: {len(grasps)} "
+                                "grasps across the mask's outline instead (geometric)")
+        if len(grasps) == 0:
+            raise PerceptionError("no grasp above the quality threshold on the referred object"
+                                  + (", and none across its outline" if self.outline_grasps
+                                     else ""))
+        return PerceptionResult(instruction=instruction, mask=pred.mask, grasps=grasps,
                                 score=float(pred.score), truncated=truncated, warnings=warnings)

@@ -119,12 +119,13 @@ def test_instruction_cleaning():
 class _Predictor:
     """A stand-in predictor returning a fixed answer, to drive the domain's decisions."""
 
-    def __init__(self, matches=1, score=0.9, cut=False):
+    def __init__(self, matches=1, score=0.9, cut=False, mask_px=10, grasps=1):
         from crog_ros.model.presets import get_preset
 
         self.cfg = get_preset("crog-tiny")
         self.object_words = {"mug", "apple", "cup"}
-        self.answer = dict(matches=matches, score=score, cut=cut)
+        self.answer = dict(matches=matches, score=score, cut=cut, mask_px=mask_px,
+                           grasps=grasps)
         self.calls = 0
 
     def resolve_names(self, text):
@@ -135,12 +136,13 @@ class _Predictor:
 
         self.calls += 1
         mask = np.zeros(rgb.shape[:2], bool)
-        mask[10:20, 10:20] = True
+        a = self.answer
+        mask[10:10 + a["mask_px"], 10:10 + a["mask_px"] // 2] = True
         other = np.zeros_like(mask)
         other[30:40, 30:40] = True
-        a = self.answer
         return Prediction(mask=mask, mask_prob=mask.astype(np.float32), score=a["score"],
-                          grasps=np.array([[15, 15, 10, 5, 0, 0.9]]), truncated=a["cut"],
+                          grasps=np.array([[15, 15, 10, 5, 0, 0.9]] * a["grasps"]).reshape(-1, 6),
+                          truncated=a["cut"],
                           text=text, matches=[mask, other][: a["matches"]] if
                           a["matches"] > 1 else [])
 
@@ -180,3 +182,20 @@ def test_a_frame_buffer_gives_the_newest_of_frames_with_the_same_stamp():
     assert buf.nearest(0.0, 0.01).data == "after the reset"
     buf.add(0.2, "later")
     assert buf.nearest(0.01, 0.05).data == "after the reset"
+
+
+def test_a_found_object_without_a_network_grasp_is_grasped_across_its_outline():
+    from crog_ros.perception import Perception
+
+    rgb = np.zeros((120, 160, 3), np.uint8)
+    upright = _Predictor(mask_px=40, grasps=0)  # a 20 x 40 px object, no quality peak on it
+    res = Perception(upright, top_k=3).run(rgb, None, "the mug")
+    assert 1 <= len(res.grasps) <= 3 and "outline" in res.warnings[0]
+    cx, cy, width, _, angle, quality = res.grasps[0]
+    assert 10 <= cx < 30 and 10 <= cy < 50 and 0 < quality <= 1
+    assert width < 35 and abs(abs(angle) - 0) < 0.2  # closes across the short side
+    with pytest.raises(PerceptionError, match="no grasp above the quality threshold"):
+        Perception(upright, outline_grasps=False).run(rgb, None, "the mug")
+    with pytest.raises(PerceptionError, match="none across its outline"):
+        Perception(_Predictor(mask_px=4, grasps=0)).run(rgb, None, "the mug")  # too small
+    assert len(Perception(_Predictor()).run(rgb, None, "the mug").warnings) == 0
