@@ -10,6 +10,30 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+# frames this far from the node's clock were stamped by another clock (simulation time from
+# 0 against wall time since 1970), not delayed
+OTHER_CLOCK_S = 1e5
+
+
+# a camera stamps its colour and depth frames of one moment alike: no pair among the last
+# frames of both streams means most frames are lost on the way (or the depth is not the colour's)
+LOST_FRAMES_HINT = (". Colour and depth of one moment carry one stamp, so frames are being "
+                    "lost or the streams are not registered. On one host, Fast DDS drops most "
+                    "best-effort camera-sized messages unless it runs with the project's "
+                    "profile: export FASTRTPS_DEFAULT_PROFILES_FILE=<crog_ros>/config/"
+                    "fastdds.xml for every node (README, \"Running the nodes yourself\")")
+
+
+def clock_hint(now: float, stamp: float) -> str:
+    """What to do when a frame's ``stamp`` is ``OTHER_CLOCK_S`` or more from ``now``; ""
+    otherwise."""
+    if abs(now - stamp) < OTHER_CLOCK_S:
+        return ""
+    return (f": its stamp (t = {stamp:.2f} s) and this node's clock (t = {now:.2f} s) are not "
+            "the same clock. With the simulated arm node, which stamps in simulation time and "
+            "publishes /clock, run this node with use_sim_time:=true; with a real camera, "
+            "leave use_sim_time false")
+
 
 @dataclass(frozen=True)
 class Frame:
@@ -81,8 +105,8 @@ class ApproxTimeSync:
                 if now is not None and max_age is not None and now - color.stamp > max_age:
                     raise NoFrameError(
                         f"newest colour/depth pair is {now - color.stamp:.2f} s old "
-                        f"(max_frame_age {max_age:.2f} s)")
+                        f"(max_frame_age {max_age:.2f} s){clock_hint(now, color.stamp)}")
                 return color, depth
         gap = min(abs(c.stamp - d.stamp) for c in colors for d in depths)
         raise NoFrameError(f"no colour/depth pair within {self.tolerance * 1e3:.0f} ms "
-                           f"(closest stamps differ by {gap * 1e3:.0f} ms)")
+                           f"(closest stamps differ by {gap * 1e3:.0f} ms){LOST_FRAMES_HINT}")

@@ -199,3 +199,18 @@ def test_a_found_object_without_a_network_grasp_is_grasped_across_its_outline():
     with pytest.raises(PerceptionError, match="none across its outline"):
         Perception(_Predictor(mask_px=4, grasps=0)).run(rgb, None, "the mug")  # too small
     assert len(Perception(_Predictor()).run(rgb, None, "the mug").warnings) == 0
+
+
+def test_a_frame_of_another_clock_is_named_as_such_not_only_as_old():
+    from crog_ros.sync import ApproxTimeSync, NoFrameError
+
+    sync = ApproxTimeSync(tolerance=0.02)
+    sync.add_color(12.5, "rgb")  # simulation time, as the arm node stamps
+    sync.add_depth(12.5, "depth")
+    with pytest.raises(NoFrameError, match="use_sim_time:=true") as err:
+        sync.latest_pair(now=1.8e9, max_age=2.0)  # a node left on wall time
+    assert "s old (max_frame_age 2.00 s)" in str(err.value)
+    with pytest.raises(NoFrameError) as late:
+        sync.latest_pair(now=20.0, max_age=2.0)  # merely late: no clock advice
+    assert "use_sim_time" not in str(late.value)
+    assert sync.latest_pair(now=13.0, max_age=2.0)[0].data == "rgb"

@@ -180,6 +180,11 @@ def test_not_found_is_aborted_with_perceptions_reason(system):
     c.spin_for(0.3)
     assert motion(c) == before
     c.grounder.failure = ""
+    # a watcher of /crog/status sees the goal begin and end, though the worker never had it
+    told = [m for m in c.status if m.instruction == "pick the purple elephant"]
+    assert [m.phase for m in told] == [TaskStatus.RECEIVED, TaskStatus.FAILED], told
+    assert told[-1].reason == result.reason and told[0].request_id.startswith("goal-")
+    assert told[0].request_id == told[-1].request_id and told[-1].node == "grasp_executor"
 
 
 def test_a_goal_succeeds_while_a_second_one_waits_and_is_canceled_unmoved(system):
@@ -202,6 +207,10 @@ def test_a_goal_succeeds_while_a_second_one_waits_and_is_canceled_unmoved(system
         "object held to the container, released and seen there (")
     assert result.grasp_pose.header.frame_id == "world" and result.grasp_pose.pose.position.z > 0
     assert result.grounding.instruction == "pick the food box" and result.grounding.grasps
+    first_id = next(m.request_id for m in c.status if m.instruction == "pick the food box")
+    told = [m.phase for m in c.status if m.request_id == first_id]
+    assert told[:3] == [TaskStatus.RECEIVED, TaskStatus.PERCEIVED, TaskStatus.PLANNING], told
+    assert told[-1] == TaskStatus.SUCCEEDED and told.count(TaskStatus.SUCCEEDED) == 1
     phases = first.phases()
     assert phases[0] == TaskStatus.RECEIVED
     for phase in (TaskStatus.PERCEIVED, TaskStatus.PLANNING, TaskStatus.EXECUTING):

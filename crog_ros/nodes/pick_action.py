@@ -24,7 +24,7 @@ from rclpy.task import Future
 from crog_msgs.action import PickObject
 from crog_msgs.msg import ReferringGrasp, TaskStatus
 from crog_msgs.srv import Ground
-from crog_ros.nodes.common import TERMINAL_PHASES, resolve
+from crog_ros.nodes.common import TERMINAL_PHASES, resolve, status_msg
 from crog_ros.nodes.convert import ImageError
 
 ACTION = "/crog/pick"
@@ -137,7 +137,7 @@ class PickActionServer:
         if problem:
             self._finish(goal, False, problem)
         else:
-            self._feedback(goal, TaskStatus.RECEIVED, f"grounding '{goal.instruction}'")
+            self._phase(goal, TaskStatus.RECEIVED, f"grounding '{goal.instruction}'")
             goal.ground_deadline = time.monotonic() + float(self.node.params["ground_timeout"])
             goal.ground_call = self._ground.call_async(Ground.Request(
                 instruction=goal.instruction))
@@ -181,8 +181,8 @@ class PickActionServer:
                              instruction=goal.instruction, grasps=response.grasp.grasps,
                              grounding_score=response.grasp.grounding_score,
                              mask_area=response.grasp.mask_area)
-        self._feedback(goal, TaskStatus.PERCEIVED,
-                       f"score {req.grounding_score:.2f}, {len(req.grasps)} grasps")
+        self._phase(goal, TaskStatus.PERCEIVED,
+                    f"score {req.grounding_score:.2f}, {len(req.grasps)} grasps")
         goal.submitted = True
         self.node.submit(req)
 
@@ -215,6 +215,15 @@ class PickActionServer:
                 continue
             self._feedback(goal, goal.phase, goal.detail)
 
+    def _phase(self, goal: _Goal, phase: int, detail: str) -> None:
+        """A phase the goal reaches before the executor's worker has it (RECEIVED, PERCEIVED,
+        or FAILED before it was submitted): feedback and, like the worker's, a status on
+        /crog/status, so a goal that ends in grounding is seen there too."""
+        self.node.status_pub.publish(status_msg(self.node, goal.rid, goal.instruction, phase,
+                                                detail, goal.arm))
+        if phase not in TERMINAL_PHASES:
+            self._feedback(goal, phase, detail)
+
     def _feedback(self, goal: _Goal, phase: int, detail: str) -> None:
         goal.phase, goal.detail = phase, detail
         if not goal.done.done():
@@ -224,4 +233,6 @@ class PickActionServer:
         with self._lock:
             if goal.done.done():
                 return
+            if not goal.submitted:  # the worker never had it: its end is told here
+                self._phase(goal, TaskStatus.FAILED, reason)
             resolve(self.node, goal.done, (bool(success), reason))
