@@ -6,6 +6,7 @@
 """
 from __future__ import annotations
 
+import os
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -15,13 +16,18 @@ from typing import Any
 OTHER_CLOCK_S = 1e5
 
 
-# a camera stamps its colour and depth frames of one moment alike: no pair among the last
-# frames of both streams means most frames are lost on the way (or the depth is not the colour's)
-LOST_FRAMES_HINT = (". Colour and depth of one moment carry one stamp, so frames are being "
-                    "lost or the streams are not registered. On one host, Fast DDS drops most "
-                    "best-effort camera-sized messages unless it runs with the project's "
-                    "profile: export FASTRTPS_DEFAULT_PROFILES_FILE=<crog_ros>/config/"
-                    "fastdds.xml for every node (README, \"Running the nodes yourself\")")
+def lost_frames_hint() -> str:
+    """Why no colour/depth pair may be found: frames lost in transport or streams not stamped
+    together. Without a Fast DDS profile set, most best-effort camera-sized messages are dropped
+    on one host; the project's profile (crog_ros.dds) is named then."""
+    from crog_ros.dds import PROFILE_VARS, fastdds_profile
+
+    hint = ". Frames are being lost, or colour and depth are not stamped together"
+    if not any(os.environ.get(v) for v in PROFILE_VARS):
+        hint += (f". No Fast DDS profile is set, and without one most best-effort camera-sized "
+                 f"messages are dropped on one host: export FASTRTPS_DEFAULT_PROFILES_FILE="
+                 f"{fastdds_profile()} for every node (README, \"Running the nodes yourself\")")
+    return hint
 
 
 def clock_hint(now: float, stamp: float) -> str:
@@ -109,4 +115,4 @@ class ApproxTimeSync:
                 return color, depth
         gap = min(abs(c.stamp - d.stamp) for c in colors for d in depths)
         raise NoFrameError(f"no colour/depth pair within {self.tolerance * 1e3:.0f} ms "
-                           f"(closest stamps differ by {gap * 1e3:.0f} ms){LOST_FRAMES_HINT}")
+                           f"(closest stamps differ by {gap * 1e3:.0f} ms){lost_frames_hint()}")

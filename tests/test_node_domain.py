@@ -214,3 +214,21 @@ def test_a_frame_of_another_clock_is_named_as_such_not_only_as_old():
         sync.latest_pair(now=20.0, max_age=2.0)  # merely late: no clock advice
     assert "use_sim_time" not in str(late.value)
     assert sync.latest_pair(now=13.0, max_age=2.0)[0].data == "rgb"
+
+
+def test_no_pair_names_lost_frames_and_the_profile_only_when_none_is_set(monkeypatch):
+    from crog_ros.dds import PROFILE_VARS, fastdds_profile
+    from crog_ros.sync import ApproxTimeSync, NoFrameError
+
+    sync = ApproxTimeSync(tolerance=0.02)
+    sync.add_color(1.0, "rgb")
+    sync.add_depth(1.4, "depth")
+    for var in PROFILE_VARS:
+        monkeypatch.delenv(var, raising=False)
+    with pytest.raises(NoFrameError, match="closest stamps differ by 400 ms") as bare:
+        sync.latest_pair()
+    assert "being lost" in str(bare.value) and fastdds_profile() in str(bare.value)
+    monkeypatch.setenv(PROFILE_VARS[0], "/etc/my_profile.xml")
+    with pytest.raises(NoFrameError) as own:
+        sync.latest_pair()
+    assert "being lost" in str(own.value) and "FASTRTPS_DEFAULT" not in str(own.value)

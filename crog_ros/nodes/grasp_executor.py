@@ -324,12 +324,17 @@ class GraspExecutorNode(Node):
                 self._joints[name] = (float(pos), now)
 
     def _status(self, req, phase, reason="", arm=""):
-        self.status_pub.publish(status_msg(self, req.request_id, req.instruction, phase, reason,
-                                           arm))
-        if phase == TaskStatus.FAILED:
-            self._last_failure = f"{req.request_id}: {reason}"
-            self.get_logger().warn(f"{req.request_id} '{req.instruction}': {reason}")
+        self.publish_status(req.request_id, req.instruction, phase, reason, arm)
         self.pick.on_status(req.request_id, phase, reason)
+
+    def publish_status(self, request_id: str, instruction: str, phase: int, reason: str = "",
+                       arm: str = "") -> None:
+        """/crog/status, and a failure remembered for /diagnostics; the worker's requests and
+        the action server's goals before the worker has them both come through here."""
+        self.status_pub.publish(status_msg(self, request_id, instruction, phase, reason, arm))
+        if phase == TaskStatus.FAILED:
+            self._last_failure = f"{request_id}: {reason}"
+            self.get_logger().warn(f"{request_id} '{instruction}': {reason}")
 
     def _fail(self, req, reason):
         self._status(req, TaskStatus.FAILED, reason)

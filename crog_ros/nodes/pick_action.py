@@ -24,7 +24,7 @@ from rclpy.task import Future
 from crog_msgs.action import PickObject
 from crog_msgs.msg import ReferringGrasp, TaskStatus
 from crog_msgs.srv import Ground
-from crog_ros.nodes.common import TERMINAL_PHASES, resolve, status_msg
+from crog_ros.nodes.common import TERMINAL_PHASES, resolve
 from crog_ros.nodes.convert import ImageError
 
 ACTION = "/crog/pick"
@@ -219,8 +219,7 @@ class PickActionServer:
         """A phase the goal reaches before the executor's worker has it (RECEIVED, PERCEIVED,
         or FAILED before it was submitted): feedback and, like the worker's, a status on
         /crog/status, so a goal that ends in grounding is seen there too."""
-        self.node.status_pub.publish(status_msg(self.node, goal.rid, goal.instruction, phase,
-                                                detail, goal.arm))
+        self.node.publish_status(goal.rid, goal.instruction, phase, detail, goal.arm)
         if phase not in TERMINAL_PHASES:
             self._feedback(goal, phase, detail)
 
