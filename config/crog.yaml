@@ -33,6 +33,7 @@ perception:
     interop_threads: 0
     top_k: 5
     min_grounding_score: 0.3
+    min_category_support: 0.1
     outline_grasps: true
     single_object: true
     object_selector: true

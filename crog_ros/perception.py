@@ -41,14 +41,19 @@ def clean_instruction(text: str, max_chars: int = MAX_INSTRUCTION_CHARS) -> tupl
     return text, False
 
 
-def check_object_word(text: str, object_words) -> None:
-    """PerceptionError when no word of ``text`` names an object the model knows (its
-    catalog's category names, everyday names and instance names; a plural counts)."""
+def names_an_object(text: str, object_words) -> bool:
+    """Whether a word of ``text`` names an object the model knows (its catalog's category
+    names, everyday names and instance names; a plural counts); True without a word list."""
     if not object_words:
-        return
-    words = re.findall(r"[a-z]+", text.lower())
+        return True
     known = set(object_words)
-    if not any(w in known or (w.endswith("s") and w[:-1] in known) for w in words):
+    return any(w in known or (w.endswith("s") and w[:-1] in known)
+               for w in re.findall(r"[a-z]+", text.lower()))
+
+
+def check_object_word(text: str, object_words) -> None:
+    """PerceptionError when no word of ``text`` names an object the model knows."""
+    if not names_an_object(text, object_words):
         raise PerceptionError(f"no known object word in {text!r}: name the object (e.g. "
                               f"'the red mug')")
 
@@ -63,12 +68,33 @@ class PerceptionResult:
     warnings: list[str] = field(default_factory=list)
 
 
+def not_found_reason(pred, min_grounding_score: float, min_category_support: float) -> str:
+    """Why a decoded answer (a Prediction, or the Decoded of model/predictor.py) does not
+    count as finding the referred object; "" when it does."""
+    if not pred.mask.any():
+        return f"referred object not found (empty mask, grounding score {pred.score:.2f})"
+    if pred.score < min_grounding_score:
+        return (f"referred object not found (grounding score {pred.score:.2f} < "
+                f"min_grounding_score {min_grounding_score:.2f})")
+    support = pred.category_support
+    if support is not None and support < min_category_support:
+        return (f"referred object not found (what fits best is not read as the named kind of "
+                f"object: category support {support:.2f} < min_category_support "
+                f"{min_category_support:.2f})")
+    return ""
+
+
 class Perception:
     def __init__(self, predictor, top_k: int = 5, min_grounding_score: float = 0.3,
-                 max_chars: int = MAX_INSTRUCTION_CHARS, outline_grasps: bool = True):
+                 max_chars: int = MAX_INSTRUCTION_CHARS, outline_grasps: bool = True,
+                 min_category_support: float = 0.1):
         self.predictor = predictor
         self.top_k = int(top_k)
         self.min_grounding_score = float(min_grounding_score)
+        # asked for something that is not in view, the mask still lights what fits best; the
+        # category head, which was taught every object's category, does not call it the
+        # named one (models/README.md, "Asked for what is not there")
+        self.min_category_support = float(min_category_support)
         self.max_chars = int(max_chars)
         # a found object whose grasp map has no peak over the quality threshold still has a
         # shape: grasp it across its outline (grasp_candidates.geometric_grasps) rather than
@@ -90,21 +116,25 @@ class Perception:
             raise PerceptionError(f"depth {dshape[1]}x{dshape[0]} does not match colour "
                                   f"{rgb.shape[1]}x{rgb.shape[0]}: register depth to colour")
         with stage(timer, "names"):
-            read, substitutions = self.predictor.resolve_names(instruction)
-        warnings.extend(s.describe() for s in substitutions)
-        check_object_word(read, getattr(self.predictor, "object_words", None))
+            readings = self.predictor.name_readings(instruction)
+        object_words = getattr(self.predictor, "object_words", None)
+        named = [r for r in readings if names_an_object(r.text, object_words)]
+        if not named:
+            check_object_word(readings[0].text, object_words)
         timed = {} if timer is None else {"timer": timer}
-        pred = self.predictor.predict(rgb, read, top_k=self.top_k, **timed)
+        pred, k = self.predictor.predict_best(rgb, [r.text for r in named], top_k=self.top_k,
+                                              **timed)
+        warnings.extend(s.describe() for s in named[k].substitutions)
+        if len(named) > 1:
+            warnings.append(f"{len(named)} readings of the names tried against the image; "
+                            f"kept {named[k].text!r}")
         truncated = cut or bool(pred.truncated)
         if truncated:
             raise PerceptionError(f"instruction too long for the model (more than "
                                   f"{self.predictor.cfg.model.word_len} tokens): say it shorter")
-        if not pred.mask.any():
-            raise PerceptionError(f"referred object not found (empty mask, grounding score "
-                                  f"{pred.score:.2f})")
-        if pred.score < self.min_grounding_score:
-            raise PerceptionError(f"referred object not found (grounding score {pred.score:.2f} "
-                                  f"< min_grounding_score {self.min_grounding_score:.2f})")
+        reason = not_found_reason(pred, self.min_grounding_score, self.min_category_support)
+        if reason:
+            raise PerceptionError(reason)
         if pred.ambiguous:
             raise PerceptionError(f'ambiguous: {len(pred.matches)} objects match '
                                   f'"{instruction}"', matches=pred.matches)

@@ -317,6 +317,45 @@ def test_shipped_model_calls_the_mug_ambiguous_with_two_mugs_and_not_the_black_m
 TWO_MUG_SCENES = 4
 
 
+def test_shipped_model_answers_not_found_for_a_kind_of_object_not_in_view():
+    """Asked for a kind of object that is not on the table, perception answers "not found"
+    (so the executor never moves); asked for one that is there once, it finds that one. Three
+    absent categories a scene, every present one that is unique; 12 rendered scenes of the
+    less tidy world. On them the shipped model refused 33 of 36 absent asks and found 52 of
+    66 present objects (models/README.md, "Asked for what is not there")."""
+    from scenes import render_scenes
+
+    from crog_ros.metrics import mask_iou
+    from crog_ros.model.predictor import Predictor
+    from crog_ros.perception import Perception, PerceptionError
+    from crog_ros.sim.catalog import Catalog
+
+    perception = Perception(Predictor.load(num_threads=2))
+    kinds = sorted(Catalog.load().categories)
+    rng = np.random.default_rng(0)
+    asked = {"absent": 0, "present": 0}
+    right = {"absent": 0, "present": 0}
+    for rgb, depth, _, seg, graph in render_scenes(range(12), look="full"):
+        seen = [n.category for n in graph.referable]
+        asks = [(f"could you hand me the {c.replace('_', ' ')}", None)
+                for c in rng.choice([c for c in kinds if c not in seen], 3, replace=False)]
+        asks += [(f"please pass me the {n.category.replace('_', ' ')}", n.uid)
+                 for n in graph.referable if seen.count(n.category) == 1]
+        for text, uid in asks:
+            kind = "absent" if uid is None else "present"
+            asked[kind] += 1
+            try:
+                got = perception.run(rgb, depth, text)
+            except PerceptionError as err:
+                right[kind] += kind == "absent" and str(err).startswith("referred object not "
+                                                                        "found")
+                continue
+            right[kind] += kind == "present" and mask_iou(got.mask, seg == uid) >= 0.5
+    assert asked["absent"] == 36 and asked["present"] >= 50, asked
+    assert right["absent"] >= 0.8 * asked["absent"], (right, asked)
+    assert right["present"] >= 0.7 * asked["present"], (right, asked)
+
+
 def _bowls_the_mask_half_sees():
     """Two bowls; the network's mask lights only the left one, its category head both."""
     prob = np.zeros((GRID, GRID), np.float32)

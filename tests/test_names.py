@@ -7,7 +7,7 @@ resolver never reads."""
 import numpy as np
 import pytest
 
-from crog_ros.model.names import NameResolver, build_resolver
+from crog_ros.model.names import MAX_READINGS, NameResolver, build_resolver
 from crog_ros.model.sentence_encoder import SentenceEncoder, default_encoder_dir, shared_encoder
 
 
@@ -91,6 +91,87 @@ def test_resolver_rules_with_a_toy_encoder():
     assert read == "the mug" and [s.said for s in subs] == ["yyy"]
     with pytest.raises(ValueError, match="threshold"):
         NameResolver(["tin"], lambda w: True, Toy(), 0.0)
+
+
+def test_readings_rules_with_a_toy_encoder():
+    """Other readings come from an unknown word where a noun stands, closest names first, down
+    to the alternative threshold; elsewhere (a filler before the article) there are none."""
+    vectors = {"tin": [1, 0, 0], "food": [0, 1, 0], "mug": [0, 0, 1], "qqq": [0.6, 0.5, 0.62],
+               "www": [0.1, 0.3, 0.95]}
+
+    class Toy:
+        def encode(self, texts):
+            v = np.array([vectors[t] for t in texts], np.float32)
+            return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+    r = NameResolver(["tin", "food", "mug"], lambda w: w not in ("qqq", "www"), Toy(), 0.8)
+    first, *others = r.readings("grab the qqq")  # 0.62 / 0.60 / 0.50: none reaches 0.8
+    assert (first.text, first.substitutions) == ("grab the qqq", [])
+    assert [o.text for o in others] == ["grab the mug", "grab the tin", "grab the food"]
+    assert [o.substitutions[0].said for o in others] == ["qqq"] * 3
+    assert others[0].substitutions[0].similarity == pytest.approx(0.622, abs=1e-3)
+    # resolved alone (0.95 >= 0.8); the others (0.30 / 0.10) are under 0.35
+    assert [x.text for x in r.readings("grab the www")] == ["grab the mug"]
+    assert [x.text for x in r.readings("qqq, grab the mug")] == ["qqq, grab the mug"]
+
+
+def test_a_name_of_several_kinds_gives_a_reading_for_each(predictor):
+    r = predictor.resolver
+    first, *others = r.readings("take the jug")
+    assert first.text == "take the jug" and not first.substitutions  # no name is that close
+    assert {"take the bottle", "take the mug"} <= {o.text for o in others}
+    assert all(o.substitutions[0].said == "jug" for o in others)
+    assert 1 < len(r.readings("give me the clementine")) <= MAX_READINGS
+    # fillers, a robot's name and a destination are not names of the object
+    for text in ("um, the mug, robbie", "put the apple in the bin", "the banana please mate"):
+        assert [x.text for x in r.readings(text)] == [text], text
+
+
+def test_the_first_reading_is_kept_unless_another_fits_clearly_better():
+    from types import SimpleNamespace
+
+    from crog_ros.model.predictor import READING_MARGIN, best_reading, reading_fit
+
+    def answer(score, support, px=4):
+        mask = np.zeros((4, 4), bool)
+        mask[:, :px] = True
+        return SimpleNamespace(mask=mask, score=score, category_support=support)
+
+    assert reading_fit(answer(0.8, 0.5)) == pytest.approx(0.4)
+    assert reading_fit(answer(0.8, None)) == pytest.approx(0.8)  # no category head
+    assert reading_fit(answer(0.9, 0.9, px=0)) == 0.0  # nothing found
+    first = answer(0.8, 0.5)
+    assert best_reading([first, answer(0.8, 0.5 + (READING_MARGIN - 0.05) / 0.8)]) == 0
+    assert best_reading([first, answer(0.3, 0.2), answer(0.9, 0.95)]) == 2
+    assert best_reading([answer(0.9, 0.9, px=0), answer(0.5, 0.5)]) == 1
+    assert best_reading([first]) == 0
+
+
+def test_perception_finds_an_object_by_a_name_of_several_kinds(predictor):
+    """An orange asked for by names of mine that sit between catalog names ("tangerine" is 0.5
+    from "fruit", "orange fruit" and "pear"): no reading alone is sure, the image decides."""
+    from scenes import render_scenes
+
+    from crog_ros.metrics import mask_iou
+    from crog_ros.perception import Perception, PerceptionError
+
+    perception = Perception(predictor)
+    tried = found = 0
+    for rgb, depth, _, seg, graph in render_scenes(range(320, 326), look="full",
+                                                   instances=("orange_1",)):
+        cats = [n.category for n in graph.referable]
+        for node in graph.referable:
+            if node.category != "orange" or cats.count("orange") != 1:
+                continue
+            for name in ("tangerine", "clementine"):
+                tried += 1
+                try:
+                    res = perception.run(rgb, depth, f"give me the {name}")
+                except PerceptionError:
+                    continue
+                assert any("readings of the names tried" in w for w in res.warnings)
+                found += mask_iou(res.mask, seg == node.uid) >= 0.5
+    assert tried >= 8 and found >= tried - 2, (tried, found)
 
 
 def test_without_the_encoder_package_the_resolver_is_off_with_a_warning(predictor, monkeypatch,

@@ -119,17 +119,22 @@ def test_instruction_cleaning():
 class _Predictor:
     """A stand-in predictor returning a fixed answer, to drive the domain's decisions."""
 
-    def __init__(self, matches=1, score=0.9, cut=False, mask_px=10, grasps=1):
+    def __init__(self, matches=1, score=0.9, cut=False, mask_px=10, grasps=1, support=None):
         from crog_ros.model.presets import get_preset
 
         self.cfg = get_preset("crog-tiny")
         self.object_words = {"mug", "apple", "cup"}
         self.answer = dict(matches=matches, score=score, cut=cut, mask_px=mask_px,
-                           grasps=grasps)
+                           grasps=grasps, support=support)
         self.calls = 0
 
-    def resolve_names(self, text):
-        return text, []
+    def name_readings(self, text):
+        from crog_ros.model.names import Reading
+
+        return [Reading(text, [])]
+
+    def predict_best(self, rgb, readings, top_k=5):
+        return self.predict(rgb, readings[0], top_k), 0
 
     def predict(self, rgb, text, top_k=5):
         from crog_ros.model.predictor import Prediction
@@ -144,7 +149,7 @@ class _Predictor:
                           grasps=np.array([[15, 15, 10, 5, 0, 0.9]] * a["grasps"]).reshape(-1, 6),
                           truncated=a["cut"],
                           text=text, matches=[mask, other][: a["matches"]] if
-                          a["matches"] > 1 else [])
+                          a["matches"] > 1 else [], category_support=a["support"])
 
 
 def test_perception_refuses_what_it_cannot_answer_and_says_why():
@@ -170,6 +175,23 @@ def test_perception_refuses_what_it_cannot_answer_and_says_why():
     for depth in (np.zeros((24, 32), np.float32), (24, 32)):
         with pytest.raises(PerceptionError, match="depth 32x24 does not match colour 64x48"):
             Perception(pred).run(rgb, depth, "the mug")
+
+
+def test_an_object_the_category_head_does_not_call_the_named_one_is_not_found():
+    """The mask always lights what fits best; where the category head's support inside it is
+    under min_category_support, the answer is "not found", even over "ambiguous"."""
+    from crog_ros.perception import Perception
+
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    for matches in (1, 2):
+        with pytest.raises(PerceptionError, match=r"not found .*category support 0\.04 < "
+                           r"min_category_support 0\.10"):
+            Perception(_Predictor(support=0.04, matches=matches)).run(rgb, None, "the apple")
+    assert Perception(_Predictor(support=0.12)).run(rgb, None, "the apple").mask.any()
+    assert Perception(_Predictor(support=0.04), min_category_support=0.0).run(
+        rgb, None, "the apple").mask.any()
+    # a network without the category head reports no support: nothing to judge by
+    assert Perception(_Predictor(support=None)).run(rgb, None, "the apple").mask.any()
 
 
 def test_a_frame_buffer_gives_the_newest_of_frames_with_the_same_stamp():

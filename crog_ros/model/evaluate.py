@@ -31,7 +31,8 @@ from crog_ros.metrics import EVALUATORS, GroundingGraspMeter, resolve_angle_gate
 from .backends import add_backend_arguments, load_network, set_torch_threads
 from .language_prior import prior_for
 from .names import DEFAULT_THRESHOLD
-from .predictor import decode_grasps_on_mask, postprocess
+from .predictor import best_reading, decode_grasps_on_mask, postprocess
+from .tokenizer import tokenize_with_flags
 from .transforms import CROGTrainDataset, normalize_batch, output_affine
 
 J_ANY_MAX_GRASPS = 100
@@ -50,7 +51,8 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
                      angle_gate: str | None = None, progress: bool = False, keep_records=False,
                      amp: bool = False, single_object: bool = True, selector=None,
                      vocabulary=None,
-                     evaluator: str = "project", mask_source: str = "pred", network=None):
+                     evaluator: str = "project", mask_source: str = "pred", network=None,
+                     other_readings: dict | None = None):
     """Run the model on a ``keep_eval`` dataset; returns (summary dict in percent, records).
     ``single_object``: decode only the mask's most probable connected part (the predictor's
     default; False = the paper's decoding); ``selector``: an object selector that picks that
@@ -59,7 +61,9 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
     (crog_ros.metrics). ``mask_source="gt"``: the grasp maps are decoded on the ground-truth
     mask instead of the predicted one (the upper-bound row; its mIoU is 100 by definition).
     ``network``: the backend that runs the forward pass (model/backends.py; None = ``model``
-    in torch)."""
+    in torch). ``other_readings``: {index: [text, ...]}, other readings of a sentence's names
+    (``resolve_sentences``); each is run too, and the answer kept is the one the perception
+    layer keeps (predictor.best_reading)."""
     if mask_source not in ("pred", "gt"):
         raise ValueError(f"evaluate_dataset: mask_source must be 'pred' or 'gt' ('gt-geometric'"
                          f" needs no network: evaluate_geometric), got {mask_source!r}")
@@ -78,22 +82,36 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
 
         batches = tqdm(batches, desc="evaluate", unit="batch", leave=False)
     device = torch.device(device)
+    def forward(img, toks, image_index, sentences):
+        """Activated stride-4 maps (numpy, batch first) and the selector's text summaries."""
+        if vocabulary is not None:
+            toks = vocabulary.map(toks)
+        prior = prior_for(model, sentences, device)
+        if network is not None:
+            act = {k: v[:, 0] for k, v in network.batch(img, toks, image_index, prior).items()}
+        else:
+            with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
+                act = model.activate(model(img, toks.to(device), image_index.to(device), prior))
+            act = {k: v.float().cpu().numpy()[:, 0] for k, v in act.items()}
+        return act, selector.encode_text(toks).numpy() if selector is not None else None
+
+    def decode(maps, i, text_summary):
+        return postprocess(maps, output_affine(ds.affines[i][0], cfg.model.out_stride),
+                           ds.mask_shapes[i], cfg, top_k=J_ANY_MAX_GRASPS,
+                           single_object=single_object, selector=selector,
+                           selector_text=text_summary)
+
+    def other_answers(img, i):
+        texts = other_readings[i]
+        toks = tokenize_with_flags(texts, cfg.model.word_len, warn=False)[0]
+        act, summaries = forward(img, toks, torch.zeros(len(texts), dtype=torch.long), texts)
+        return [decode({k: v[r] for k, v in act.items()}, i,
+                       None if summaries is None else summaries[r]) for r in range(len(texts))]
+
     for b in batches:
         items = CROGTrainDataset.collate([ds[int(i)] for i in b])
         img = normalize_batch(items["image"].to(device))
-        toks = items["tokens"]
-        if vocabulary is not None:
-            toks = vocabulary.map(toks)
-        prior = prior_for(model, items["sentence"], device)
-        if network is not None:
-            act = {k: v[:, 0] for k, v in network.batch(img, toks, items["image_index"],
-                                                        prior).items()}
-        else:
-            with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
-                act = model.activate(model(img, toks.to(device), items["image_index"].to(device),
-                                           prior))
-            act = {k: v.float().cpu().numpy()[:, 0] for k, v in act.items()}
-        sel_text = selector.encode_text(toks).numpy() if selector is not None else None
+        act, sel_text = forward(img, items["tokens"], items["image_index"], items["sentence"])
         for j, i in enumerate(b):
             i = int(i)
             shape = ds.mask_shapes[i]
@@ -105,9 +123,10 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
                                                 top_k=J_ANY_MAX_GRASPS)
                           if "qua" in maps and mask.any() else np.zeros((0, 6)))
             else:
-                dec = postprocess(maps, out_aff, shape, cfg, top_k=J_ANY_MAX_GRASPS,
-                                  single_object=single_object, selector=selector,
-                                  selector_text=sel_text[j] if sel_text is not None else None)
+                dec = decode(maps, i, sel_text[j] if sel_text is not None else None)
+                if other_readings and i in other_readings:
+                    answers = [dec, *other_answers(img[items["image_index"][j]][None], i)]
+                    dec = answers[best_reading(answers)]
                 mask, grasps, score = dec.mask, dec.grasps, dec.score
                 ambiguous += len(dec.matches) > 1
             _add_sample(meter, records if keep_records else None, ds, i, mask,
@@ -298,10 +317,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def resolve_sentences(ds, cfg, ckpt, vocabulary, prior, threshold) -> dict:
+def resolve_sentences(ds, cfg, ckpt, vocabulary, prior, threshold) -> tuple[dict, dict]:
     """Pass the split's sentences through the name resolver, as the perception layer passes
     a person's words (model/names.py); re-tokenise those it changed. Returns what it did
-    (the encoder, the threshold, how many sentences changed, the commonest replacements)."""
+    (the encoder, the threshold, how many sentences changed, the commonest replacements) and
+    each sentence's other readings ({index: [text, ...]}, for ``evaluate_dataset``)."""
     from collections import Counter
 
     from .names import build_resolver
@@ -311,20 +331,24 @@ def resolve_sentences(ds, cfg, ckpt, vocabulary, prior, threshold) -> dict:
     resolver = build_resolver(vocabulary, lambda: training_names(ckpt, ckpt.get("object_words")),
                               prior, threshold)
     if resolver is None:
-        return {"encoder": "off"}
+        return {"encoder": "off"}, {}
     said = Counter()
     changed = 0
+    others = {}
     for k, text in enumerate(ds.sentences):
-        read, subs = resolver.resolve(text)
-        if subs:
+        first, *rest = resolver.readings(text)
+        if rest:
+            others[k] = [r.text for r in rest]
+        if first.substitutions:
             changed += 1
-            said.update(f"{s.said.lower()} -> {s.name}" for s in subs)
-            ds.sentences[k] = read
+            said.update(f"{s.said.lower()} -> {s.name}" for s in first.substitutions)
+            ds.sentences[k] = first.text
     if changed:
         ds.tokens = tokenize_with_flags(ds.sentences, cfg.model.word_len, warn=False)[0].numpy()
     return {"encoder": str(getattr(resolver.encoder, "path", prior)), "threshold": threshold,
             "sentences_changed": changed, "sentences": len(ds.sentences),
-            "replacements": dict(said.most_common(40))}
+            "sentences_with_other_readings": len(others),
+            "replacements": dict(said.most_common(40))}, others
 
 
 def run(args) -> int:
@@ -366,8 +390,8 @@ def run(args) -> int:
                                           swap_names=args.phrasing == "heldout")
         ds.sentences = [questions[int(i)] for i in ds.source_index]
         ds.tokens = tokenize_with_flags(ds.sentences, cfg.model.word_len, warn=False)[0].numpy()
-    res_names = resolve_sentences(ds, cfg, ckpt, vocabulary, args.name_prior,
-                                  args.name_threshold)
+    res_names, other_readings = resolve_sentences(ds, cfg, ckpt, vocabulary, args.name_prior,
+                                                  args.name_threshold)
     single = not args.all_components
     if args.mask_source == "gt-geometric":
         res, records = evaluate_geometric(ds, gate, args.evaluator, progress=True,
@@ -378,7 +402,7 @@ def run(args) -> int:
                                         keep_records=True, single_object=single,
                                         selector=selector, vocabulary=vocabulary,
                                         evaluator=args.evaluator, mask_source=args.mask_source,
-                                        network=network)
+                                        network=network, other_readings=other_readings)
     res["decoding"] = "single object" if single else "all components"
     if single and selector is not None:
         res["decoding"] += " + object selector"

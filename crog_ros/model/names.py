@@ -22,6 +22,14 @@ training catalog in their place before the network sees the text:
 4. the most similar (span, name) pair is replaced, the spans it overlaps are dropped, and so
    on until none is left.
 
+That gives one reading. A name can mean several catalog names ("citrus": a lemon, a lime or an
+orange), or none clearly ("basin" is 0.39 from "bowl"); which one is meant shows in the image,
+not in the words. So ``readings`` also offers other readings of a span of unknown words that
+stands where a noun does (an article among the three words before it): its
+``ALTERNATIVE_NAMES`` closest names at ``ALTERNATIVE_THRESHOLD`` or more. The predictor runs the
+network on each and keeps the first unless another fits the image clearly better
+(model/predictor.py, ``Predictor.predict_best``).
+
 ``build_resolver`` leaves out of the targets the names made only of words the training
 sentences use around the object ("can", as in "can you"): see ``carrier_words``.
 
@@ -42,6 +50,9 @@ from dataclasses import dataclass
 import numpy as np
 
 DEFAULT_THRESHOLD = 0.55
+ALTERNATIVE_THRESHOLD = 0.35
+ALTERNATIVE_NAMES = 3
+MAX_READINGS = 6
 MAX_SPAN_WORDS = 3
 CACHE_SPANS = 20_000
 DESTINATION_WORDS = ("in", "into", "inside", "onto")
@@ -140,6 +151,37 @@ class NameResolver:
             out = out[:a] + sub.name + out[b:]
         return out, [sub for _, _, sub in sorted(chosen, key=lambda c: c[0])]
 
+    def readings(self, text: str) -> list[Reading]:
+        """The reading of :meth:`resolve` first, then (at most ``MAX_READINGS`` in all) each
+        noun-slot span of unknown words read as one of its closest names, the rest of the
+        instruction resolved as usual."""
+        first = Reading(*self.resolve(text))
+        out, seen = [first], {first.text}
+        spans = [c for c in self.candidates(text)
+                 if not c.known and _in_noun_slot(text, c.start, self.names)]
+        if not spans:
+            return out
+        sims = self._embed([text[c.start:c.end].lower() for c in spans]) @ self.vectors.T
+        for row, c in enumerate(spans):
+            for n in np.argsort(-sims[row], kind="stable")[:ALTERNATIVE_NAMES]:
+                if sims[row, n] < ALTERNATIVE_THRESHOLD:
+                    break
+                read, rest = self.resolve(text[:c.start] + self.names[n] + text[c.end:])
+                if read in seen:
+                    continue
+                seen.add(read)
+                out.append(Reading(read, [Substitution(text[c.start:c.end], self.names[n],
+                                                       float(sims[row, n])), *rest]))
+                if len(out) == MAX_READINGS:
+                    return out
+        return out
+
+
+@dataclass(frozen=True)
+class Reading:
+    text: str                          # the instruction as the network will read it
+    substitutions: list[Substitution]  # what was replaced to get there
+
 
 @dataclass(frozen=True)
 class _Span:
@@ -147,6 +189,15 @@ class _Span:
     end: int
     known: str               # its known (name) words, "" for a span of unknown words only
     unknown: frozenset[int]  # word indices of its unknown words
+
+
+def _in_noun_slot(text: str, start: int, names) -> bool:
+    """An article among the three words before character ``start`` and no catalog name
+    between: "the citrus", "the small white carton", not "the banana please mate" (the
+    banana is the object; a filler or a robot's name seldom stands right after an article)."""
+    before = [w.lower() for w in _WORD.findall(text[:start])][-3:]
+    articles = [i for i, w in enumerate(before) if w in ("the", "a", "an")]
+    return bool(articles) and not any(w in names for w in before[articles[-1] + 1:])
 
 
 def _after_destination(words: list[str], i: int) -> bool:

@@ -57,18 +57,22 @@ def run(args) -> int:
                           use_selector=not args.no_selector, backend=args.backend,
                           exported=args.exported, interop_threads=args.interop_threads,
                           name_prior=args.name_prior)
-    read, substitutions = pred.resolve_names(args.text)
+    readings = pred.name_readings(args.text)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = pred.predict(rgb, read, top_k=args.top_k)
+        res, k = pred.predict_best(rgb, [r.text for r in readings], top_k=args.top_k)
+    substitutions = readings[k].substitutions
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     out = {
         "text": args.text,
         "read_as": [s.describe() for s in substitutions],
+        "readings_tried": [r.text for r in readings],
         "backend": args.backend,
         "mask_area": int(res.mask.sum()),
         "grounding_score": round(float(res.score), 4),
+        "category_support": (None if res.category_support is None
+                             else round(float(res.category_support), 4)),
         "truncated": bool(res.truncated),
         "grasps": [
             {"cx": round(float(g[0]), 2), "cy": round(float(g[1]), 2),

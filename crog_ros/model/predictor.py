@@ -15,6 +15,10 @@ Post-processing (:func:`postprocess`), shared with evaluation:
    (max(H, W) / 640: the maps are in training-image pixels) -> rows
    ``[cx, cy, w, h, angle, quality]`` in this image's pixels, best first.
 4. grounding score = mean mask probability inside the predicted mask (max probability if empty).
+5. category support (networks with the category head): the mean of its match map, P(pixel is
+   of the named category), inside the predicted mask. The perception layer answers "not found"
+   below ``min_category_support``: asked for "the apple" with no apple in view, the mask still
+   lights whatever fits best, but the category head does not call it an apple.
 
 With an object selector in the checkpoint (``decode.object_selector``), step 1 starts from the
 stride-4 probability gated to the object the selector picks (model/selector.py), which is also
@@ -30,8 +34,12 @@ instead of guessing.
 Words outside the checkpoint's training vocabulary are mapped to the unknown token before the
 network and the selector read the text (model/vocab.py). Before that, callers that take a
 person's words (the perception layer, `crog predict`, `crog evaluate`) pass them through
-``resolve_names``: a name the network never learned ("teacup") becomes the closest name of its
-training catalog ("coffee cup"), judged by a pretrained sentence encoder (model/names.py).
+``name_readings``: a name the network never learned ("teacup") becomes the closest name of its
+training catalog ("coffee cup"), judged by a pretrained sentence encoder (model/names.py), and
+a name that could be one of several ("citrus") gives several readings. ``predict_best`` runs
+the network on each and keeps the first unless another fits the image better by
+``READING_MARGIN`` (fit = grounding score x category support: how sure the mask is, and
+whether the category head calls it the named kind of object).
 A network with a language prior (``model.language_prior``) also reads that encoder's vector of
 the (resolved) instruction; vectors are cached per predictor, so a repeated instruction costs
 nothing more.
@@ -57,8 +65,8 @@ from crog_ros.timing import StageTimer, stage
 from .backends import Network, TorchNetwork, set_torch_threads
 from .config import CROGConfig
 from .language_prior import prior_for
-from .names import DEFAULT_THRESHOLD, NameResolver, Substitution
-from .selector import ObjectSelector, select_object
+from .names import DEFAULT_THRESHOLD, NameResolver, Reading, Substitution
+from .selector import ObjectSelector, select_object, upsample
 from .sentence_encoder import SentenceVectors, shared_encoder
 from .tokenizer import TruncationWarning, tokenize_with_flags
 from .transforms import (
@@ -73,6 +81,10 @@ from .vocab import Vocabulary
 
 DEFAULT_CHECKPOINT = "crog_cpu_default.pt"
 GATE_PX = 6
+# how much better (grounding score x category support) another reading of a person's names
+# must fit the image than the resolver's own first reading (set on the val split's held-out
+# phrasing: models/README.md, "Names judged by the image")
+READING_MARGIN = 0.2
 # instructions whose language-prior vectors a predictor keeps (1.5 kB each)
 SENTENCE_CACHE = 4096
 
@@ -87,6 +99,8 @@ class Prediction:
     text: str = ""
     # when several visible objects fit the text about equally: their masks (H, W), best first
     matches: list = field(default_factory=list)
+    # mean category match inside the mask; None for a network without the category head
+    category_support: float | None = None
 
     @property
     def ambiguous(self) -> bool:
@@ -141,6 +155,7 @@ class Decoded:
     # candidate objects that fit the text about as well as the chosen one (chosen included),
     # stride-4 bool masks; more than one = ambiguous (``DecodeConfig.ambiguity_ratio``)
     matches: list = field(default_factory=list)
+    category_support: float | None = None  # see Prediction
 
 
 def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[int, int],
@@ -185,7 +200,45 @@ def _postprocess(act, out_aff, shape, cfg, top_k, gate_px, single_object, select
     grasps = np.zeros((0, 6), np.float64)
     if "qua" in act:
         grasps = decode_grasps_on_mask(act, out_aff, shape, cfg, mask, top_k, gate_px)
-    return Decoded(mask, prob, grasps, score, matches)
+    return Decoded(mask, prob, grasps, score, matches,
+                   category_support(act, out_aff, shape, mask))
+
+
+def category_support(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[int, int],
+                     mask: np.ndarray) -> float | None:
+    """Mean of the stride-8 category match map inside the (H, W) ``mask``, 0 for an empty
+    mask; None when the network has no category head."""
+    category = act.get("category")
+    if category is None:
+        return None
+    if not mask.any():
+        return 0.0
+    ys, xs = np.nonzero(mask)
+    y0, x0 = ys.min(), xs.min()
+    # only the mask's box is warped: a shifted affine maps the crop's pixels
+    crop_aff = out_aff.copy()
+    crop_aff[:, 2] += crop_aff[:, 0] * x0 + crop_aff[:, 1] * y0
+    box = (ys.max() + 1 - y0, xs.max() + 1 - x0)
+    full = unwarp_map(upsample(category, act["mask"].shape), crop_aff, box, cv2.INTER_LINEAR)
+    return float(full[ys - y0, xs - x0].mean())
+
+
+def reading_fit(answer) -> float:
+    """How well a decoded answer (a Prediction or a Decoded) fits its reading of the
+    instruction: grounding score x category support (the score alone without the category
+    head); 0 for an empty mask."""
+    if not answer.mask.any():
+        return 0.0
+    support = answer.category_support
+    return float(answer.score) * (1.0 if support is None else float(support))
+
+
+def best_reading(answers: list) -> int:
+    """Index of the answer to keep among those of an instruction's readings: the first, unless
+    another fits better by more than ``READING_MARGIN``."""
+    fits = [reading_fit(a) for a in answers]
+    best = int(np.argmax(fits))
+    return best if fits[best] > fits[0] + READING_MARGIN else 0
 
 
 def close_matches(parts: list[np.ndarray], weights: np.ndarray, ratio: float) -> list:
@@ -333,6 +386,21 @@ class Predictor:
         resolver."""
         return (text, []) if self.resolver is None else self.resolver.resolve(text)
 
+    def name_readings(self, text: str) -> list[Reading]:
+        """The readings of ``text`` to try, the resolver's own first (model/names.py); just
+        ``text`` without a resolver."""
+        return [Reading(text, [])] if self.resolver is None else self.resolver.readings(text)
+
+    def predict_best(self, rgb: np.ndarray, readings: list[str], top_k: int = 5,
+                     timer: StageTimer | None = None) -> tuple[Prediction, int]:
+        """``predict`` on each reading of one instruction (``name_readings``); returns the
+        answer :func:`best_reading` keeps and its index."""
+        if not readings:
+            raise ValueError("predict_best needs at least one reading")
+        answers = [self.predict(rgb, text, top_k, timer) for text in readings]
+        k = best_reading(answers)
+        return answers[k], k
+
     def _affine(self, h: int, w: int):
         key = (h, w)
         if key not in self._affines:
@@ -395,7 +463,8 @@ class Predictor:
         matches = [unwarp_map(m.astype(np.float32), out_aff, rgb.shape[:2]) > 0.5
                    for m in dec.matches] if len(dec.matches) > 1 else []
         return Prediction(mask=dec.mask, mask_prob=dec.prob, grasps=dec.grasps,
-                          score=dec.score, truncated=cut, text=text, matches=matches)
+                          score=dec.score, truncated=cut, text=text, matches=matches,
+                          category_support=dec.category_support)
 
     def grasps_on_mask(self, rgb: np.ndarray, text: str, mask: np.ndarray,
                        top_k: int | None = 5) -> np.ndarray:

@@ -72,13 +72,14 @@ def object_candidates(maps: dict[str, np.ndarray], category_threshold: float = 0
     covered = np.zeros(prob.shape, bool)
     for p in parts:
         covered |= p
-    for p in candidates(_upsample(category, prob.shape), category_threshold, max_candidates):
+    for p in candidates(upsample(category, prob.shape), category_threshold, max_candidates):
         if (p & covered).sum() <= CATEGORY_PART_OVERLAP * p.sum():
             parts.append(p)
     return parts[:max_candidates]
 
 
-def _upsample(m: np.ndarray | None, shape) -> np.ndarray | None:
+def upsample(m: np.ndarray | None, shape) -> np.ndarray | None:
+    """A stride-8 match map on the (finer) grid ``shape`` (bilinear); None stays None."""
     if m is None:
         return None
     if m.shape == tuple(shape):
@@ -121,7 +122,7 @@ def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray],
     out = np.zeros((k, NUM_FEATURES), np.float32)
     if not k:
         return out
-    extra = {name: _upsample(maps.get(name), prob.shape) for name in MATCH_MAPS}
+    extra = {name: upsample(maps.get(name), prob.shape) for name in MATCH_MAPS}
     rows = []
     for p in parts:
         ys, xs = np.nonzero(p)
@@ -238,7 +239,7 @@ def select_object(maps: dict[str, np.ndarray], selector: ObjectSelector, text: n
     if float(prob[part].max()) < min_peak and maps.get("category") is not None:
         # the network's mask hardly reaches this object: its outline comes from the category
         # match, which does
-        shape_of = _upsample(maps["category"], prob.shape)
+        shape_of = upsample(maps["category"], prob.shape)
     return Selection(gate_to(shape_of, part), parts, weights)
 
 

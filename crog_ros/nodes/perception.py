@@ -73,6 +73,9 @@ PARAMETERS = {
     "top_k": Param(5, "number of ranked grasps published", 1, 100),
     "min_grounding_score": Param(0.3, "below this the referred object counts as not found",
                                  0.0, 1.0),
+    "min_category_support": Param(0.1, "below this mean category match inside the mask the "
+                                       "object found is not the named kind: not found", 0.0,
+                                  1.0),
     "outline_grasps": Param(True, "when no grasp on the found object passes the quality "
                                   "threshold, publish grasps across its mask's outline "
                                   "(geometric) instead of failing"),
@@ -125,6 +128,7 @@ class PerceptionNode(Node):
         in_main_thread = inference_in_main_thread(p["inference_thread"], p["backend"])
         self.perception = Perception(self._load_predictor(p), top_k=p["top_k"],
                                      min_grounding_score=p["min_grounding_score"],
+                                     min_category_support=p["min_category_support"],
                                      outline_grasps=p["outline_grasps"])
         self.sync = ApproxTimeSync(tolerance=float(p["sync_tolerance"]))
         self.camera = None
