@@ -123,7 +123,8 @@ def test_a_name_of_several_kinds_gives_a_reading_for_each(predictor):
     assert all(o.substitutions[0].said == "jug" for o in others)
     assert 1 < len(r.readings("give me the clementine")) <= MAX_READINGS
     # fillers, a robot's name and a destination are not names of the object
-    for text in ("um, the mug, robbie", "put the apple in the bin", "the banana please mate"):
+    for text in ("um, the mug, robbie", "put the apple in the bin", "the banana please mate",
+                 "could you hand over the sponge, ta"):
         assert [x.text for x in r.readings(text)] == [text], text
 
 

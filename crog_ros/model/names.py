@@ -58,6 +58,10 @@ CACHE_SPANS = 20_000
 DESTINATION_WORDS = ("in", "into", "inside", "onto")
 _ARTICLES = ("the", "a", "an", "my", "your", "that", "this")
 _WORD = re.compile(r"[A-Za-z]+(?:[-'][A-Za-z]+)*")
+_PHRASE_BREAK = re.compile(r"[,.;:!?()]")
+# the articles that open a noun slot for other readings: unlike "that" or "this" they never
+# begin a clause ("the mug that uh ...")
+_SLOT_ARTICLES = ("the", "a", "an")
 
 
 @dataclass(frozen=True)
@@ -82,6 +86,7 @@ class NameResolver:
         self.names = sorted({n.strip().lower() for n in names if n.strip()})
         if not self.names:
             raise ValueError("name resolver: no catalog names")
+        self._name_set = set(self.names)
         self.name_words = {w for n in self.names for w in _WORD.findall(n)}
         self.is_known = is_known
         self.encoder = encoder
@@ -157,20 +162,20 @@ class NameResolver:
         instruction resolved as usual."""
         first = Reading(*self.resolve(text))
         out, seen = [first], {first.text}
-        spans = [c for c in self.candidates(text)
-                 if not c.known and _in_noun_slot(text, c.start, self.names)]
+        spans = [(c.start, c.end) for c in self.candidates(text)
+                 if not c.known and _in_noun_slot(text, c.start, self._name_set)]
         if not spans:
             return out
-        sims = self._embed([text[c.start:c.end].lower() for c in spans]) @ self.vectors.T
-        for row, c in enumerate(spans):
+        sims = self._embed([text[a:b].lower() for a, b in spans]) @ self.vectors.T
+        for row, (a, b) in enumerate(spans):
             for n in np.argsort(-sims[row], kind="stable")[:ALTERNATIVE_NAMES]:
                 if sims[row, n] < ALTERNATIVE_THRESHOLD:
                     break
-                read, rest = self.resolve(text[:c.start] + self.names[n] + text[c.end:])
+                read, rest = self.resolve(text[:a] + self.names[n] + text[b:])
                 if read in seen:
                     continue
                 seen.add(read)
-                out.append(Reading(read, [Substitution(text[c.start:c.end], self.names[n],
+                out.append(Reading(read, [Substitution(text[a:b], self.names[n],
                                                        float(sims[row, n])), *rest]))
                 if len(out) == MAX_READINGS:
                     return out
@@ -192,12 +197,16 @@ class _Span:
 
 
 def _in_noun_slot(text: str, start: int, names) -> bool:
-    """An article among the three words before character ``start`` and no catalog name
-    between: "the citrus", "the small white carton", not "the banana please mate" (the
-    banana is the object; a filler or a robot's name seldom stands right after an article)."""
-    before = [w.lower() for w in _WORD.findall(text[:start])][-3:]
-    articles = [i for i, w in enumerate(before) if w in ("the", "a", "an")]
-    return bool(articles) and not any(w in names for w in before[articles[-1] + 1:])
+    """An article among the three words before character ``start``, in the same phrase (no
+    punctuation between) and no catalog name between: "the citrus", "the small white carton";
+    not "the banana please mate" (the banana is the object) nor "the sponge, ta"."""
+    before = list(_WORD.finditer(text[:start]))[-3:]
+    articles = [i for i, m in enumerate(before) if m.group().lower() in _SLOT_ARTICLES]
+    if not articles:
+        return False
+    a = articles[-1]
+    return (not any(m.group().lower() in names for m in before[a + 1:])
+            and not _PHRASE_BREAK.search(text, before[a].end(), start))
 
 
 def _after_destination(words: list[str], i: int) -> bool:
