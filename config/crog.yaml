@@ -33,7 +33,8 @@ perception:
     interop_threads: 0
     top_k: 5
     min_grounding_score: 0.3
-    min_category_support: 0.1
+    min_category_support: 0.2
+    category_check_below: 0.7
     outline_grasps: true
     single_object: true
     object_selector: true

@@ -68,26 +68,32 @@ class PerceptionResult:
     warnings: list[str] = field(default_factory=list)
 
 
-def not_found_reason(pred, min_grounding_score: float, min_category_support: float) -> str:
+def not_found_reason(pred, min_grounding_score: float, min_category_support: float,
+                     category_check_below: float = 1.0) -> str:
     """Why a decoded answer (a Prediction, or the Decoded of model/predictor.py) does not
-    count as finding the referred object; "" when it does."""
+    count as finding the referred object; "" when it does. The category check applies to
+    answers whose grounding score is under ``category_check_below``: a mask the network is
+    sure of is kept even where the category head sees little of the named kind (it misses
+    some small objects: models/README.md, "Asked for what is not there")."""
     if not pred.mask.any():
         return f"referred object not found (empty mask, grounding score {pred.score:.2f})"
     if pred.score < min_grounding_score:
         return (f"referred object not found (grounding score {pred.score:.2f} < "
                 f"min_grounding_score {min_grounding_score:.2f})")
     support = pred.category_support
-    if support is not None and support < min_category_support:
+    if support is not None and support < min_category_support and \
+            pred.score < category_check_below:
         return (f"referred object not found (what fits best is not read as the named kind of "
                 f"object: category support {support:.2f} < min_category_support "
-                f"{min_category_support:.2f})")
+                f"{min_category_support:.2f}, grounding score {pred.score:.2f} < "
+                f"category_check_below {category_check_below:.2f})")
     return ""
 
 
 class Perception:
     def __init__(self, predictor, top_k: int = 5, min_grounding_score: float = 0.3,
                  max_chars: int = MAX_INSTRUCTION_CHARS, outline_grasps: bool = True,
-                 min_category_support: float = 0.1):
+                 min_category_support: float = 0.2, category_check_below: float = 0.7):
         self.predictor = predictor
         self.top_k = int(top_k)
         self.min_grounding_score = float(min_grounding_score)
@@ -95,6 +101,7 @@ class Perception:
         # category head, which was taught every object's category, does not call it the
         # named one (models/README.md, "Asked for what is not there")
         self.min_category_support = float(min_category_support)
+        self.category_check_below = float(category_check_below)
         self.max_chars = int(max_chars)
         # a found object whose grasp map has no peak over the quality threshold still has a
         # shape: grasp it across its outline (grasp_candidates.geometric_grasps) rather than
@@ -132,7 +139,8 @@ class Perception:
         if truncated:
             raise PerceptionError(f"instruction too long for the model (more than "
                                   f"{self.predictor.cfg.model.word_len} tokens): say it shorter")
-        reason = not_found_reason(pred, self.min_grounding_score, self.min_category_support)
+        reason = not_found_reason(pred, self.min_grounding_score, self.min_category_support,
+                                  self.category_check_below)
         if reason:
             raise PerceptionError(reason)
         if pred.ambiguous:

@@ -321,7 +321,7 @@ def test_shipped_model_answers_not_found_for_a_kind_of_object_not_in_view():
     """Asked for a kind of object that is not on the table, perception answers "not found"
     (so the executor never moves); asked for one that is there once, it finds that one. Three
     absent categories a scene, every present one that is unique; 12 rendered scenes of the
-    less tidy world. On them the shipped model refused 33 of 36 absent asks and found 52 of
+    less tidy world. On them the shipped model refused 32 of 36 absent asks and found 53 of
     66 present objects (models/README.md, "Asked for what is not there")."""
     from scenes import render_scenes
 

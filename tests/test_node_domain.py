@@ -179,19 +179,29 @@ def test_perception_refuses_what_it_cannot_answer_and_says_why():
 
 def test_an_object_the_category_head_does_not_call_the_named_one_is_not_found():
     """The mask always lights what fits best; where the category head's support inside it is
-    under min_category_support, the answer is "not found", even over "ambiguous"."""
+    under min_category_support and the mask is not a sure one (grounding score under
+    category_check_below), the answer is "not found", even over "ambiguous"."""
     from crog_ros.perception import Perception
 
     rgb = np.zeros((48, 64, 3), np.uint8)
     for matches in (1, 2):
         with pytest.raises(PerceptionError, match=r"not found .*category support 0\.04 < "
-                           r"min_category_support 0\.10"):
-            Perception(_Predictor(support=0.04, matches=matches)).run(rgb, None, "the apple")
-    assert Perception(_Predictor(support=0.12)).run(rgb, None, "the apple").mask.any()
-    assert Perception(_Predictor(support=0.04), min_category_support=0.0).run(
+                           r"min_category_support 0\.20, grounding score 0\.60 < "
+                           r"category_check_below 0\.70"):
+            Perception(_Predictor(support=0.04, score=0.6, matches=matches)).run(
+                rgb, None, "the apple")
+    assert Perception(_Predictor(support=0.25, score=0.6)).run(rgb, None, "the apple").mask.any()
+    # a sure mask is kept: the category head misses some small objects
+    assert Perception(_Predictor(support=0.04, score=0.75)).run(rgb, None,
+                                                                "the apple").mask.any()
+    with pytest.raises(PerceptionError, match="category support"):
+        Perception(_Predictor(support=0.04, score=0.75), category_check_below=1.0).run(
+            rgb, None, "the apple")
+    assert Perception(_Predictor(support=0.04, score=0.6), min_category_support=0.0).run(
         rgb, None, "the apple").mask.any()
     # a network without the category head reports no support: nothing to judge by
-    assert Perception(_Predictor(support=None)).run(rgb, None, "the apple").mask.any()
+    assert Perception(_Predictor(support=None, score=0.6)).run(rgb, None,
+                                                               "the apple").mask.any()
 
 
 def test_a_frame_buffer_gives_the_newest_of_frames_with_the_same_stamp():

@@ -8,7 +8,8 @@ Every expression of the split is asked twice: on its own image (present) and, on
 image, as the text of another expression whose target category is nowhere in that image
 (absent). Each answer goes through the checkpoint's decoding and perception's own checks
 (`crog_ros.perception.not_found_reason`, then ambiguity) for every ``--support`` threshold
-(`min_category_support`). An answer counts as right when its mask overlaps the target with
+(`min_category_support`) and ``--check-below`` score (`category_check_below`; 1 = every
+answer). An answer counts as right when its mask overlaps the target with
 IoU >= 0.5. Writes ``<split>.json`` and ``<split>.md`` (a table) to ``--out``.
 """
 import argparse
@@ -69,11 +70,12 @@ def answers(net, cfg, selector, vocabulary, ds, pairs, batch_size=16):
     return out
 
 
-def outcomes(results, min_grounding_score: float, support: float) -> dict:
+def outcomes(results, min_grounding_score: float, support: float,
+             check_below: float = 1.0) -> dict:
     """Shares (%) of the present and absent asks by what perception answers."""
     rows = {"present": [], "absent": []}
     for absent, dec, iou in results:
-        if not_found_reason(dec, min_grounding_score, support):
+        if not_found_reason(dec, min_grounding_score, support, check_below):
             kind = "not found"
         elif len(dec.matches) > 1:
             kind = "ambiguous"
@@ -92,6 +94,7 @@ def main(argv=None) -> int:
     ap.add_argument("--split", default="test")
     ap.add_argument("--version", default="multiple")
     ap.add_argument("--support", type=float, nargs="+", default=[0.0, 0.05, 0.1, 0.15, 0.2])
+    ap.add_argument("--check-below", type=float, nargs="+", default=[1.0, 0.7])
     ap.add_argument("--min-grounding-score", type=float, default=0.3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True)
@@ -106,22 +109,27 @@ def main(argv=None) -> int:
                                                  if j is not None]
     results = answers(net, cfg, selector_from_checkpoint(raw), vocabulary_from_checkpoint(raw),
                       ds, pairs)
-    table = {t: outcomes(results, args.min_grounding_score, t) for t in args.support}
+    table = {(t, c): outcomes(results, args.min_grounding_score, t, c)
+             for c in args.check_below for t in args.support}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     record = {"checkpoint": path.name, "split": args.split, "seed": args.seed,
               "min_grounding_score": args.min_grounding_score,
-              "by_min_category_support": {str(t): v for t, v in table.items()}}
+              "by_min_category_support_and_check_below": [
+                  {"min_category_support": t, "category_check_below": c, **v}
+                  for (t, c), v in table.items()]}
     (out / f"{args.split}.json").write_text(json.dumps(record, indent=2) + "\n")
+    first = next(iter(table.values()))
     lines = [f"# Asked for what is not there ({args.split} split, {path.name})", "",
-             f"{table[args.support[0]]['present']['n']} expressions asked on their own image "
-             f"(present) and {table[args.support[0]]['absent']['n']} asked on an image without "
+             f"{first['present']['n']} expressions asked on their own image "
+             f"(present) and {first['absent']['n']} asked on an image without "
              f"their kind of object (absent); min_grounding_score {args.min_grounding_score}.",
-             "", "| min_category_support | present: right | wrong | ambiguous | not found "
-             "| absent: not found | ambiguous | answered (wrong) |", "|---" * 8 + "|"]
-    for t, v in table.items():
+             "", "| min_category_support | category_check_below | present: right | wrong | "
+             "ambiguous | not found | absent: not found | ambiguous | answered (wrong) |",
+             "|---" * 9 + "|"]
+    for (t, c), v in table.items():
         p, a = v["present"], v["absent"]
-        lines.append(f"| {t} | {p['right']} | {p['wrong']} | {p['ambiguous']} | "
+        lines.append(f"| {t} | {c} | {p['right']} | {p['wrong']} | {p['ambiguous']} | "
                      f"{p['not found']} | {a['not found']} | {a['ambiguous']} | {a['wrong']} |")
     (out / f"{args.split}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

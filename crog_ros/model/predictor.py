@@ -17,8 +17,9 @@ Post-processing (:func:`postprocess`), shared with evaluation:
 4. grounding score = mean mask probability inside the predicted mask (max probability if empty).
 5. category support (networks with the category head): the mean of its match map, P(pixel is
    of the named category), inside the predicted mask. The perception layer answers "not found"
-   below ``min_category_support``: asked for "the apple" with no apple in view, the mask still
-   lights whatever fits best, but the category head does not call it an apple.
+   below ``min_category_support`` when the grounding score is under ``category_check_below``:
+   asked for "the apple" with no apple in view, the mask still lights whatever fits best, but
+   the category head does not call it an apple.
 
 With an object selector in the checkpoint (``decode.object_selector``), step 1 starts from the
 stride-4 probability gated to the object the selector picks (model/selector.py), which is also

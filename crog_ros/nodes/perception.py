@@ -73,9 +73,11 @@ PARAMETERS = {
     "top_k": Param(5, "number of ranked grasps published", 1, 100),
     "min_grounding_score": Param(0.3, "below this the referred object counts as not found",
                                  0.0, 1.0),
-    "min_category_support": Param(0.1, "below this mean category match inside the mask the "
+    "min_category_support": Param(0.2, "below this mean category match inside the mask the "
                                        "object found is not the named kind: not found", 0.0,
                                   1.0),
+    "category_check_below": Param(0.7, "the category check applies to answers whose grounding "
+                                       "score is under this; a surer mask is kept", 0.0, 1.0),
     "outline_grasps": Param(True, "when no grasp on the found object passes the quality "
                                   "threshold, publish grasps across its mask's outline "
                                   "(geometric) instead of failing"),
@@ -129,6 +131,7 @@ class PerceptionNode(Node):
         self.perception = Perception(self._load_predictor(p), top_k=p["top_k"],
                                      min_grounding_score=p["min_grounding_score"],
                                      min_category_support=p["min_category_support"],
+                                     category_check_below=p["category_check_below"],
                                      outline_grasps=p["outline_grasps"])
         self.sync = ApproxTimeSync(tolerance=float(p["sync_tolerance"]))
         self.camera = None
