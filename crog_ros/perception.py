@@ -51,13 +51,6 @@ def names_an_object(text: str, object_words) -> bool:
                for w in re.findall(r"[a-z]+", text.lower()))
 
 
-def check_object_word(text: str, object_words) -> None:
-    """PerceptionError when no word of ``text`` names an object the model knows."""
-    if not names_an_object(text, object_words):
-        raise PerceptionError(f"no known object word in {text!r}: name the object (e.g. "
-                              f"'the red mug')")
-
-
 @dataclass
 class PerceptionResult:
     instruction: str
@@ -127,7 +120,8 @@ class Perception:
         object_words = getattr(self.predictor, "object_words", None)
         named = [r for r in readings if names_an_object(r.text, object_words)]
         if not named:
-            check_object_word(readings[0].text, object_words)
+            raise PerceptionError(f"no known object word in {readings[0].text!r}: name the "
+                                  f"object (e.g. 'the red mug')")
         timed = {} if timer is None else {"timer": timer}
         pred, k = self.predictor.predict_best(rgb, [r.text for r in named], top_k=self.top_k,
                                               **timed)

@@ -25,8 +25,9 @@ training catalog in their place before the network sees the text:
 That gives one reading. A name can mean several catalog names ("citrus": a lemon, a lime or an
 orange), or none clearly ("basin" is 0.39 from "bowl"); which one is meant shows in the image,
 not in the words. So ``readings`` also offers other readings of a span of unknown words that
-stands where a noun does (an article among the three words before it): its
-``ALTERNATIVE_NAMES`` closest names at ``ALTERNATIVE_THRESHOLD`` or more. The predictor runs the
+stands where a noun does (an article among the three words before it, with no catalog name
+and no punctuation between: ``_in_noun_slot``): its ``ALTERNATIVE_NAMES`` closest names at
+``ALTERNATIVE_THRESHOLD`` or more. The predictor runs the
 network on each and keeps the first unless another fits the image clearly better
 (model/predictor.py, ``Predictor.predict_best``).
 
