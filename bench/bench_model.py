@@ -12,7 +12,9 @@ warp back, grasp decoding) and the network forward alone. crog-r50 runs with ran
 the checkpoint): the same predict and forward with each backend (model/backends.py), in this
 process one after the other, and each one's predict median over torch's. ``predict_new_sentence``:
 predict with an instruction never seen before at every call (a network with a language prior
-encodes each new sentence once; a repeated one is cached). ``--baseline``: another checkpoint
+encodes each new sentence once; a repeated one is cached). ``predict_relation``: predict with
+a relation instruction (``RELATION_TEXT``), which a selector with ``decode.phrase_candidates``
+reads twice: the whole sentence and its target phrase alone. ``--baseline``: another checkpoint
 (the previously shipped model) measured against ``--checkpoint`` on the default backend in
 alternating rounds, so both see the same host speed; ``over_baseline`` is the ratio of the
 predict medians.
@@ -89,10 +91,16 @@ def bench_latency(name: str, iters: int, checkpoint: str | None,
     out = {"weights": src, "backend": pred.network.name, "input_size": pred.cfg.model.input_size,
            "params_m": round(count_parameters(pred.model) / 1e6, 2),
            "predict": stats(full), "forward": stats(fwd),
-           "predict_new_sentence": stats(predict_times(pred, rgb, new_sentences(iters)))}
+           "predict_new_sentence": stats(predict_times(pred, rgb, new_sentences(iters))),
+           # a relation: with decode.phrase_candidates the target phrase is run as well
+           "predict_relation": stats(predict_times(pred, rgb, [RELATION_TEXT] * iters)),
+           "phrase_candidates": pred.cfg.decode.phrase_candidates}
     if pred.selector is not None:
         out["object_selector"] = bench_selector(pred, rgb, text, iters)
     return out
+
+
+RELATION_TEXT = "pick the red box to the left of the bowl"
 
 
 def new_sentences(n: int, start: int = 0) -> list[str]:
@@ -168,7 +176,7 @@ def bench_selector(pred: Predictor, rgb, text: str, iters: int) -> dict:
     ts = []
     for _ in range(iters):
         t = time.perf_counter()
-        select_object(act, pred.selector, act["selector_text"], pred.cfg.decode)
+        select_object(act, pred.selector, act["selector_input"], pred.cfg.decode)
         ts.append(time.perf_counter() - t)
     return {"candidates": 3, **stats(ts)}
 

@@ -66,7 +66,10 @@ def test_a_tiny_export_computes_the_same_maps_in_every_backend(tiny):
             a, _ = ref.raw_maps(rgb, "pick the red box")
             b, _ = pred.raw_maps(rgb, "pick the red box")
             assert set(a) == set(b) >= {"mask", "qua", "sin", "cos", "wid", "category",
-                                        "instance", "anchor", "selector_text"}
+                                        "instance", "anchor", "selector_input"}
+            reading = a.pop("selector_input"), b.pop("selector_input")
+            np.testing.assert_array_equal(reading[0].summary, reading[1].summary)
+            assert reading[0].relation == reading[1].relation
             for k in a:
                 np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{name} {k}")
 

@@ -140,7 +140,8 @@ def test_postprocess_masks_the_part_the_selector_picks(fitted):
     for text, left in (("pick the rightmost bowl", False), ("pick the leftmost bowl", True)):
         toks = tokenize_with_flags([text], 17, warn=False)[0]
         text_vec = sel.encode_text(toks)[0].detach().numpy()
-        dec = postprocess({"mask": prob}, oa, (h, w), cfg, selector=sel, selector_text=text_vec)
+        dec = postprocess({"mask": prob}, oa, (h, w), cfg,
+                          selector=sel, selector_input=S.SelectorInput(text_vec))
         xs = np.nonzero(dec.mask)[1]
         assert len(xs) and ((xs.mean() < w / 2) == left), text
         assert dec.score > 0.5
@@ -222,10 +223,12 @@ def test_selector_does_not_lift_faint_parts_where_the_network_found_nothing(fitt
     prob[disc(32, 20)] = 0.15
     toks = tokenize_with_flags(["pick the rightmost bowl"], 17, warn=False)[0]
     text = sel.encode_text(toks)[0].detach().numpy()
-    dec = postprocess({"mask": prob}, oa, (h, w), cfg, selector=sel, selector_text=text)
+    dec = postprocess({"mask": prob}, oa, (h, w), cfg,
+                      selector=sel, selector_input=S.SelectorInput(text))
     assert not dec.mask.any() and dec.score < cfg.decode.mask_threshold  # "not found"
     prob[disc(8, 20)] = 0.9  # the network found the left bowl: now the selector may move it
-    mask = postprocess({"mask": prob}, oa, (h, w), cfg, selector=sel, selector_text=text).mask
+    mask = postprocess({"mask": prob}, oa, (h, w), cfg,
+                       selector=sel, selector_input=S.SelectorInput(text)).mask
     assert mask.any() and np.nonzero(mask)[1].mean() > w / 2
 
 
@@ -270,13 +273,14 @@ def test_an_instruction_that_fits_several_objects_is_answered_as_ambiguous():
         prob[disc(x, 20)] = 0.7
     for text, ambiguous in (("the bowl", True), ("pick the leftmost bowl", False)):
         vec = sel.encode_text(tokenize_with_flags([text], 17, warn=False)[0])[0].detach().numpy()
-        dec = postprocess({"mask": prob}, oa, (120, 160), cfg, selector=sel, selector_text=vec)
+        dec = postprocess({"mask": prob}, oa, (120, 160), cfg,
+                          selector=sel, selector_input=S.SelectorInput(vec))
         assert (len(dec.matches) > 1) == ambiguous, (text, len(dec.matches))
     # a selector fitted without ambiguous examples is not asked (format 1's)
     vec = sel.encode_text(tokenize_with_flags(["the bowl"], 17, warn=False)[0])[0].detach().numpy()
     plain_cfg = get_preset("crog-tiny", input_size=160)
     assert not postprocess({"mask": prob}, oa, (120, 160), plain_cfg, selector=sel,
-                           selector_text=vec).matches
+                           selector_input=S.SelectorInput(vec)).matches
 
 
 @pytest.mark.xfail(strict=True, reason="the session-10 and session-13 models still fail it; "
@@ -388,10 +392,12 @@ def test_the_selector_can_pick_an_object_the_mask_missed_and_outlines_it(fitted)
     toks = tokenize_with_flags(["pick the rightmost bowl"], 17, warn=False)[0]
     text = sel.encode_text(toks)[0].detach().numpy()
     maps = {"mask": prob, "category": category}
-    left = postprocess(maps, oa, (h, w), cfg, selector=sel, selector_text=text).mask
+    left = postprocess(maps, oa, (h, w), cfg,
+                       selector=sel, selector_input=S.SelectorInput(text)).mask
     assert left.any() and np.nonzero(left)[1].mean() < w / 2  # off: the one part it has
     on = cfg.replace(decode__category_candidates=0.3)
-    right = postprocess(maps, oa, (h, w), on, selector=sel, selector_text=text).mask
+    right = postprocess(maps, oa, (h, w), on,
+                        selector=sel, selector_input=S.SelectorInput(text)).mask
     assert right.any() and np.nonzero(right)[1].mean() > w / 2
     assert 0.5 < right.sum() / left.sum() < 2  # the category map's outline, not one cell
 
@@ -403,3 +409,103 @@ def test_category_candidates_is_a_threshold():
         get_preset("crog-tiny", {"decode.anchor_threshold": 0.0})
     # a checkpoint written before the field existed reads what its selector was fitted on
     assert get_preset("crog-cpu").decode.anchor_threshold == 0.5
+
+
+def _two_bowls_beside_a_cup():
+    """An anchor (the cup) in the middle, a bowl on either side of it."""
+    prob = np.zeros((GRID, GRID), np.float32)
+    prob[disc(8, 20)] = 0.6
+    prob[disc(32, 20)] = 0.7
+    anchor = np.zeros((GRID // 2, GRID // 2), np.float32)
+    anchor[disc(10, 10, 2, GRID // 2)] = 0.9
+    return prob, anchor
+
+
+def test_direction_features_say_which_candidate_lies_the_named_way_from_the_anchor():
+    prob, anchor = _two_bowls_beside_a_cup()
+    maps = {"mask": prob, "anchor": anchor}
+    parts = S.object_candidates(maps)
+    col = {name: i for i, name in enumerate(S.FEATURES)}
+    left_first = [p[20, 8] for p in parts]
+    assert sorted(left_first) == [False, True]
+    f = S.candidate_features(parts, maps, relation="left")
+    left, right = (0, 1) if left_first[0] else (1, 0)
+    assert f[left, col["direction_found"]] == f[right, col["direction_found"]] == 1
+    assert f[left, col["direction_in_sector"]] == 1 and f[right, col["direction_in_sector"]] == 0
+    assert f[left, col["direction_cos"]] > 0.9 and f[right, col["direction_cos"]] < -0.9
+    behind = S.candidate_features(parts, maps, relation="behind")
+    assert not behind[:, col["direction_in_sector"]].any()  # both lie beside it, not behind
+    for kind in (None, "on", "near"):  # no direction to judge
+        none = S.candidate_features(parts, maps, relation=kind)
+        assert not none[:, [col[c] for c in S.FEATURES if c.startswith("direction")]].any()
+
+
+def test_the_target_phrase_s_objects_join_the_candidates_and_outline_a_pick():
+    prob = np.zeros((GRID, GRID), np.float32)
+    prob[disc(8, 20)] = 0.9  # the whole sentence lit the wrong peach
+    phrase = np.zeros((GRID, GRID), np.float32)
+    phrase[disc(8, 20)] = 0.8
+    phrase[disc(32, 20)] = 0.9  # "... the peach" alone lights both
+    maps = {"mask": prob, S.PHRASE_MAP: phrase}
+    parts = S.object_candidates(maps)
+    assert len(parts) == 2 and parts[1][20, 32]  # the covered one is not offered twice
+    col = {name: i for i, name in enumerate(S.FEATURES)}
+    f = S.candidate_features(parts, maps)
+    assert (f[:, col["phrase_found"]] == 1).all() and f[1, col["phrase_mean"]] > 0.85
+    assert not S.candidate_features(parts, {"mask": prob})[:, col["phrase_found"]].any()
+
+    class PickSecond(torch.nn.Module):  # a stand-in selector that wants the second part
+        @staticmethod
+        def weights(text, feats):
+            return np.array([0.1, 0.9], np.float32)
+
+    sel = S.select_object(maps, PickSecond(), S.SelectorInput(np.zeros(4, np.float32)),
+                          get_preset("crog-tiny").decode)
+    picked = sel.prob > 0.35
+    assert picked[20, 32] and not picked[20, 8]
+    assert 0.7 < picked.sum() / disc(32, 20).sum() < 1.5  # the phrase mask's outline
+
+
+def test_a_selector_reads_the_features_it_was_fitted_on():
+    sel = S.ObjectSelector(50, 8, 16, features=S.FEATURES_V1)
+    feats = torch.rand(2, 3, S.NUM_FEATURES)
+    text = sel.encode_text(torch.ones(2, 4, dtype=torch.long))
+    changed = feats.clone()
+    changed[..., S.FEATURES.index("phrase_mean")] = 5.0  # a feature it does not know
+    valid = torch.ones(2, 3, dtype=torch.bool)
+    torch.testing.assert_close(sel(text, feats, valid), sel(text, changed, valid))
+    with pytest.raises(ValueError, match="unknown features"):
+        S.ObjectSelector(50, 8, 16, features=("mean_prob", "sparkle"))
+
+
+def test_old_checkpoints_load_their_selector_with_the_old_features(tmp_path):
+    from crog_ros.model.checkpoint import load_checkpoint, selector_from_checkpoint
+
+    cfg = get_preset("crog-tiny")
+    torch.manual_seed(0)
+    old = S.ObjectSelector(cfg.model.vocab_size, cfg.model.selector_embed,
+                           cfg.model.selector_hidden, features=S.FEATURES_V1)
+    path = save_checkpoint(tmp_path / "old.pt", CROG(cfg), cfg, selector=old)
+    raw = torch.load(path, weights_only=True)
+    del raw["selector_features"]  # as written before the field existed
+    torch.save(raw, path)
+    loaded = selector_from_checkpoint(load_checkpoint(path))
+    assert loaded.features == S.FEATURES_V1
+
+
+def test_the_fit_can_shuffle_the_network_s_confidence_among_candidates():
+    from crog_ros.model.fit_selector import _shuffled_confidence
+
+    data = dataset(40, seed=3)
+    idx = np.arange(40)
+    cols = [S.FEATURES.index(f) for f in S.CONFIDENCE_FEATURES]
+    rng = np.random.default_rng(0)
+    same = _shuffled_confidence(data, idx, cols, 0.0, rng)
+    np.testing.assert_array_equal(same, data["feats"])
+    mixed = _shuffled_confidence(data, idx, cols, 1.0, rng)
+    rest = [c for c in range(S.NUM_FEATURES) if c not in cols]
+    np.testing.assert_array_equal(mixed[..., rest], data["feats"][..., rest])
+    assert not np.array_equal(mixed[..., cols], data["feats"][..., cols])
+    for i in idx:  # each expression keeps its own values, in another order
+        v = data["valid"][i]
+        assert sorted(mixed[i, v, cols[0]]) == sorted(data["feats"][i, v, cols[0]])

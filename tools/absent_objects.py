@@ -29,7 +29,7 @@ from crog_ros.model.checkpoint import (
     vocabulary_from_checkpoint,
 )
 from crog_ros.model.datasets import open_split
-from crog_ros.model.language_prior import prior_for
+from crog_ros.model.evaluate import expression_maps
 from crog_ros.model.predictor import default_checkpoint_path, postprocess
 from crog_ros.model.transforms import CROGTrainDataset, normalize_batch, output_affine
 from crog_ros.perception import not_found_reason
@@ -48,7 +48,6 @@ def absent_partner(ds, rng) -> list[int | None]:
     return out
 
 
-@torch.inference_mode()
 def answers(net, cfg, selector, vocabulary, ds, pairs, batch_size=16):
     """[(absent?, decoded answer, IoU with the image's target)] for (image, text) pairs."""
     out = []
@@ -56,16 +55,14 @@ def answers(net, cfg, selector, vocabulary, ds, pairs, batch_size=16):
         batch = pairs[s:s + batch_size]
         items = CROGTrainDataset.collate([ds[i] for i, _ in batch])
         texts = [ds[j] for _, j in batch]
-        toks = vocabulary.map(torch.stack([torch.as_tensor(t["tokens"]) for t in texts]))
-        act = net.activate(net(normalize_batch(items["image"]), toks, items["image_index"],
-                               prior_for(net, [t["sentence"] for t in texts])))
-        act = {k: v.float().numpy()[:, 0] for k, v in act.items()}
-        sel_text = selector.encode_text(toks).numpy() if selector is not None else None
-        for k, (i, j) in enumerate(batch):
-            dec = postprocess({key: v[k] for key, v in act.items()},
-                              output_affine(ds.affines[i][0], cfg.model.out_stride),
+        rows = expression_maps(net, normalize_batch(items["image"]),
+                               torch.stack([torch.as_tensor(t["tokens"]) for t in texts]),
+                               items["image_index"], [t["sentence"] for t in texts],
+                               cfg.decode, cfg.model.word_len, selector, vocabulary)
+        for maps, (i, j) in zip(rows, batch, strict=True):
+            dec = postprocess(maps, output_affine(ds.affines[i][0], cfg.model.out_stride),
                               ds.mask_shapes[i], cfg, top_k=1, selector=selector,
-                              selector_text=None if sel_text is None else sel_text[k])
+                              selector_input=maps.get("selector_input"))
             out.append((i != j, dec, mask_iou(dec.mask, ds.gt_mask(i))))
     return out
 

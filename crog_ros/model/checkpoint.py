@@ -6,6 +6,8 @@ Layout (format 2)::
      "preset": "crog-cpu", "config": {"name", "model", "loss", "decode", "recipe"},
      "tokenizer": TOKENIZER_ID, "state_dict": {...network...},
      "selector_state": {...} | None (the object selector, a module of the predictor),
+     "selector_features": [the selector's features] | None (optional: without it, those of
+                          selectors fitted before the field, selector.FEATURES_V1),
      "vocabulary": [token ids seen in training] | None,
      "vocabulary_words": [[token ids of one whole word seen in training], ...] | None
                          (optional: without it each token is judged on its own),
@@ -81,6 +83,7 @@ def save_checkpoint(path, model: torch.nn.Module, cfg: CROGConfig, *, data_recip
         "tokenizer": TOKENIZER_ID,
         "state_dict": _state(model, half),
         "selector_state": _state(selector, half) if selector is not None else None,
+        "selector_features": list(selector.features) if selector is not None else None,
         "vocabulary": vocabulary,
         "vocabulary_words": words,
         "object_words": list(object_words) if object_words is not None else None,
@@ -221,13 +224,15 @@ def model_from_checkpoint(ckpt_or_path, map_location="cpu", expect_preset: str |
 
 def selector_from_checkpoint(ckpt: dict):
     """The checkpoint's object selector (eval mode), or None when it has none."""
-    from .selector import ObjectSelector
+    from .selector import FEATURES_V1, ObjectSelector
 
     state = ckpt.get("selector_state")
     if not state:
         return None
     m = ckpt["config_obj"].model
-    selector = ObjectSelector(m.vocab_size, m.selector_embed, m.selector_hidden)
+    selector = ObjectSelector(m.vocab_size, m.selector_embed, m.selector_hidden,
+                              features=tuple(ckpt.get("selector_features") or FEATURES_V1),
+                              object_words=ckpt.get("object_words"))
     load_weights_strict(selector, state, source="object selector")
     return selector.eval()
 

@@ -144,6 +144,11 @@ class DecodeConfig:
     # selector is fitted on, so it is fixed before the fit. 0.5 is what selectors fitted
     # before the field existed saw
     anchor_threshold: float = 0.5
+    # a relation instruction's target phrase ("... the mug" of "... the mug left of the bowl",
+    # model/relations.py) is also run through the network alone, and the parts of its mask
+    # join the selector's candidates (selector.object_candidates); fixed before the fit, like
+    # category_candidates. Costs one more forward pass for such instructions
+    phrase_candidates: bool = False
 
 
 @dataclass
@@ -173,6 +178,10 @@ class RecipeConfig:
     # last stage: fit the object selector on the frozen network (0 epochs = no selector)
     selector_epochs: int = 0
     selector_lr: float = 2e-3
+    # share of the selector's fitting expressions whose network-confidence features are
+    # shuffled among their candidates (fit_selector.fit): the network is surer on its own
+    # training split than on new scenes
+    selector_confidence_shuffle: float = 0.0
     # the selector fit sets decode.ambiguity_ratio to the most sensitive ratio that calls at
     # most this % of the val split's unique expressions ambiguous (0 = keep the configured one)
     ambiguity_false_alarm_pct: float = 5.0
@@ -216,6 +225,8 @@ class CROGConfig:
             raise ValueError("decode.category_candidates must be in [0, 1) (0 = off)")
         if not 0.0 < self.decode.anchor_threshold < 1.0:
             raise ValueError("decode.anchor_threshold must be in (0, 1)")
+        if not 0.0 <= self.recipe.selector_confidence_shuffle <= 1.0:
+            raise ValueError("recipe.selector_confidence_shuffle must be in [0, 1]")
         if self.recipe.batch_size < 2:
             raise ValueError("recipe.batch_size must be at least 2 (BatchNorm)")
         return self

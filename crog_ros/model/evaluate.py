@@ -32,6 +32,8 @@ from .backends import add_backend_arguments, load_network, set_torch_threads
 from .language_prior import prior_for
 from .names import DEFAULT_THRESHOLD
 from .predictor import best_reading, decode_grasps_on_mask, postprocess
+from .relations import parse_relation
+from .selector import PHRASE_MAP, target_phrases
 from .tokenizer import tokenize_with_flags
 from .transforms import CROGTrainDataset, normalize_batch, output_affine
 
@@ -47,12 +49,57 @@ DECODING_OF_SOURCE = {
 
 
 @torch.inference_mode()
+def expression_maps(model, img: torch.Tensor, toks: torch.Tensor, image_index: torch.Tensor,
+                    sentences: list[str], decode, word_len: int, selector=None,
+                    vocabulary=None, object_words=None, network=None, device="cpu",
+                    amp: bool = False) -> list[dict]:
+    """Each expression's activated stride-4 maps (numpy) for a batch: images ``img`` (Bi, 3,
+    S, S), ``toks`` (B, L) as tokenised (mapped to ``vocabulary`` here), expression b on image
+    row ``image_index[b]``. Each also holds the relation it states (``relation``, by the
+    selector's object words or ``object_words``; none without either), with a ``selector`` its
+    reading of the expression (``selector_input``) and, where ``decode.phrase_candidates``
+    asks for it, the target phrase's mask (``selector.PHRASE_MAP``): what ``postprocess``
+    needs, as the predictor gives it. ``network``: the backend (None = ``model`` in torch)."""
+    device = torch.device(device)
+
+    def network_maps(toks, image_index, sentences):
+        if vocabulary is not None:
+            toks = vocabulary.map(toks)
+        prior = prior_for(model, sentences, device)
+        if network is not None:
+            return {k: v[:, 0] for k, v in network.batch(img, toks, image_index, prior).items()}
+        with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
+            act = model.activate(model(img, toks.to(device), image_index.to(device), prior))
+        return {k: v.float().cpu().numpy()[:, 0] for k, v in act.items()}
+
+    act = network_maps(toks, image_index, sentences)
+    rows = [{k: v[j] for k, v in act.items()} for j in range(len(sentences))]
+    if selector is not None:
+        mapped = vocabulary.map(toks) if vocabulary is not None else toks
+        for row, reading in zip(rows, selector.read(mapped, sentences), strict=True):
+            row["selector_input"], row["relation"] = reading, reading.relation
+    elif object_words is not None:
+        for row, text in zip(rows, sentences, strict=True):
+            row["relation"] = parse_relation(text, object_words)
+    phrases = target_phrases([r.get("relation") for r in rows], decode)
+    if phrases:
+        which = [j for j, _ in phrases]
+        texts = [t for _, t in phrases]
+        ptoks = tokenize_with_flags(texts, word_len, warn=False)[0]
+        pmask = network_maps(ptoks, image_index[which], texts)["mask"]
+        for r, j in enumerate(which):
+            rows[j][PHRASE_MAP] = pmask[r]
+    return rows
+
+
+@torch.inference_mode()
 def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, device="cpu",
                      angle_gate: str | None = None, progress: bool = False, keep_records=False,
                      amp: bool = False, single_object: bool = True, selector=None,
                      vocabulary=None,
                      evaluator: str = "project", mask_source: str = "pred", network=None,
-                     other_readings: dict | None = None):
+                     other_readings: dict | None = None, only: list[int] | None = None,
+                     keep_masks: bool = False):
     """Run the model on a ``keep_eval`` dataset; returns (summary dict in percent, records).
     ``single_object``: decode only the mask's most probable connected part (the predictor's
     default; False = the paper's decoding); ``selector``: an object selector that picks that
@@ -63,7 +110,8 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
     ``network``: the backend that runs the forward pass (model/backends.py; None = ``model``
     in torch). ``other_readings``: {index: [text, ...]}, other readings of a sentence's names
     (``resolve_sentences``); each is run too, and the answer kept is the one the perception
-    layer keeps (predictor.best_reading)."""
+    layer keeps (predictor.best_reading). ``only``: evaluate these indices alone;
+    ``keep_masks``: the records also keep each predicted (H, W) mask (for drawing)."""
     if mask_source not in ("pred", "gt"):
         raise ValueError(f"evaluate_dataset: mask_source must be 'pred' or 'gt' ('gt-geometric'"
                          f" needs no network: evaluate_geometric), got {mask_source!r}")
@@ -75,55 +123,47 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
     meter = GroundingGraspMeter()
     records = []
     ambiguous = 0
-    idx = np.arange(len(ds))
+    idx = np.arange(len(ds)) if only is None else np.asarray(only, np.int64)
     batches = [idx[i : i + batch_size] for i in range(0, len(idx), batch_size)]
     if progress:
         from tqdm import tqdm
 
         batches = tqdm(batches, desc="evaluate", unit="batch", leave=False)
     device = torch.device(device)
-    def forward(img, toks, image_index, sentences):
-        """Activated stride-4 maps (numpy, batch first) and the selector's text summaries."""
-        if vocabulary is not None:
-            toks = vocabulary.map(toks)
-        prior = prior_for(model, sentences, device)
-        if network is not None:
-            act = {k: v[:, 0] for k, v in network.batch(img, toks, image_index, prior).items()}
-        else:
-            with torch.autocast(device.type, enabled=amp and device.type == "cuda"):
-                act = model.activate(model(img, toks.to(device), image_index.to(device), prior))
-            act = {k: v.float().cpu().numpy()[:, 0] for k, v in act.items()}
-        return act, selector.encode_text(toks).numpy() if selector is not None else None
 
-    def decode(maps, i, text_summary):
+    def forward(img, toks, image_index, sentences):
+        return expression_maps(model, img, toks, image_index, sentences, cfg.decode,
+                               cfg.model.word_len, selector, vocabulary, network=network,
+                               device=device, amp=amp)
+
+    def decode(maps, i):
         return postprocess(maps, output_affine(ds.affines[i][0], cfg.model.out_stride),
                            ds.mask_shapes[i], cfg, top_k=J_ANY_MAX_GRASPS,
                            single_object=single_object, selector=selector,
-                           selector_text=text_summary)
+                           selector_input=maps.get("selector_input"))
 
     def other_answers(img, i):
         texts = other_readings[i]
         toks = tokenize_with_flags(texts, cfg.model.word_len, warn=False)[0]
-        act, summaries = forward(img, toks, torch.zeros(len(texts), dtype=torch.long), texts)
-        return [decode({k: v[r] for k, v in act.items()}, i,
-                       None if summaries is None else summaries[r]) for r in range(len(texts))]
+        rows = forward(img, toks, torch.zeros(len(texts), dtype=torch.long), texts)
+        return [decode(maps, i) for maps in rows]
 
     for b in batches:
         items = CROGTrainDataset.collate([ds[int(i)] for i in b])
         img = normalize_batch(items["image"].to(device))
-        act, sel_text = forward(img, items["tokens"], items["image_index"], items["sentence"])
+        rows = forward(img, items["tokens"], items["image_index"], items["sentence"])
         for j, i in enumerate(b):
             i = int(i)
             shape = ds.mask_shapes[i]
             out_aff = output_affine(ds.affines[i][0], cfg.model.out_stride)
-            maps = {k: v[j] for k, v in act.items()}
+            maps = rows[j]
             if mask_source == "gt":
                 mask, score = ds.gt_mask(i), 1.0
                 grasps = (decode_grasps_on_mask(maps, out_aff, shape, cfg, mask,
                                                 top_k=J_ANY_MAX_GRASPS)
                           if "qua" in maps and mask.any() else np.zeros((0, 6)))
             else:
-                dec = decode(maps, i, sel_text[j] if sel_text is not None else None)
+                dec = decode(maps, i)
                 if other_readings and i in other_readings:
                     answers = [dec, *other_answers(img[items["image_index"][j]][None], i)]
                     dec = answers[best_reading(answers)]
@@ -131,6 +171,8 @@ def evaluate_dataset(model, cfg, ds: CROGTrainDataset, batch_size: int = 16, dev
                 ambiguous += len(dec.matches) > 1
             _add_sample(meter, records if keep_records else None, ds, i, mask,
                         grasps if "qua" in maps else None, score, jkw)
+            if keep_records and keep_masks:
+                records[-1]["mask"] = mask
     if was_training:
         model.train()
     res = summarize(meter)
@@ -397,12 +439,16 @@ def run(args) -> int:
         res, records = evaluate_geometric(ds, gate, args.evaluator, progress=True,
                                           keep_records=True)
     else:
-        res, records = evaluate_dataset(model, cfg, ds, args.batch_size, args.device,
-                                        angle_gate=gate, progress=True,
-                                        keep_records=True, single_object=single,
-                                        selector=selector, vocabulary=vocabulary,
-                                        evaluator=args.evaluator, mask_source=args.mask_source,
-                                        network=network, other_readings=other_readings)
+        def run_on(only=None, progress=True):
+            return evaluate_dataset(model, cfg, ds, args.batch_size, args.device,
+                                    angle_gate=gate, progress=progress, keep_records=True,
+                                    single_object=single, selector=selector,
+                                    vocabulary=vocabulary, evaluator=args.evaluator,
+                                    mask_source=args.mask_source, network=network,
+                                    other_readings=other_readings, only=only,
+                                    keep_masks=only is not None)
+
+        res, records = run_on()
     res["decoding"] = "single object" if single else "all components"
     if single and selector is not None:
         res["decoding"] += " + object selector"
@@ -430,11 +476,12 @@ def run(args) -> int:
         show_dir = Path(args.show_dir) if args.show_dir else (
             Path(args.out).with_suffix("") if args.out else Path("eval_show"))
         picked = _pick_show(records, args.show)
+        # the drawn masks at full resolution: the same decoding again, on the picked ones only
+        masks = ({r["index"]: r["mask"] for r in run_on([r["index"] for r in picked], False)[1]}
+                 if args.mask_source == "pred" else {})
         for rec in picked:
-            # recompute the mask at full resolution for the drawing
-            rec["mask"] = (ds.gt_mask(rec["index"]) if args.mask_source != "pred" else
-                           _mask_for(model, cfg, ds, rec["index"], args.device, single,
-                                     selector, vocabulary))
+            rec["mask"] = (masks[rec["index"]] if args.mask_source == "pred" else
+                           ds.gt_mask(rec["index"]))
         paths = write_show(ds, picked, args.show, show_dir, base)
         print(f"wrote {len(paths)} overlays to {show_dir}")
     if args.update_checkpoint:
@@ -465,17 +512,3 @@ def _pick_show(records, n):
             if by_fam[fam] and len(out) < n:
                 out.append(by_fam[fam].pop(0))
     return out
-
-
-@torch.inference_mode()
-def _mask_for(model, cfg, ds, i, device, single_object=True, selector=None, vocabulary=None):
-    items = CROGTrainDataset.collate([ds[i]])
-    toks = items["tokens"] if vocabulary is None else vocabulary.map(items["tokens"])
-    act = model.activate(model(normalize_batch(items["image"].to(device)),
-                               toks.to(device), items["image_index"].to(device),
-                               prior_for(model, items["sentence"], device)))
-    maps = {k: v[0, 0].float().cpu().numpy() for k, v in act.items()}
-    text = selector.encode_text(toks)[0].numpy() if selector is not None else None
-    return postprocess(maps, output_affine(ds.affines[i][0], cfg.model.out_stride),
-                       ds.mask_shapes[i], cfg, single_object=single_object,
-                       selector=selector, selector_text=text).mask

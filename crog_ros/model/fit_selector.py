@@ -31,9 +31,9 @@ import torch.nn.functional as F
 from crog_ros.data.ocid import IGNORE_CLASS
 
 from .config import DecodeConfig, apply_overrides
-from .context import MATCH_MAPS
-from .language_prior import prior_for
 from .selector import (
+    CONFIDENCE_FEATURES,
+    FEATURES,
     MAX_CANDIDATES,
     NUM_FEATURES,
     ObjectSelector,
@@ -48,15 +48,20 @@ log = logging.getLogger(__name__)
 
 @torch.inference_mode()
 def collect(model, ds, batch_size: int = 16, progress: bool = True,
-            vocabulary=None, decode: DecodeConfig | None = None) -> dict[str, np.ndarray]:
+            vocabulary=None, decode: DecodeConfig | None = None,
+            object_words=()) -> dict[str, np.ndarray]:
     """Candidates of the frozen ``model`` on every expression of the CROGTrainDataset ``ds``:
     ``feats`` (N, K, F), ``valid`` (N, K), ``iou`` (N, K), ``tokens`` (N, L; mapped to the
     training ``vocabulary`` when given, as the predictor does), ``family`` (N,).
-    ``decode``: the decoding the selector will run with (its ``category_candidates`` and
-    ``anchor_threshold`` shape the candidates and their features; default: DecodeConfig())."""
+    ``decode``: the decoding the selector will run with (its ``category_candidates``,
+    ``anchor_threshold`` and ``phrase_candidates`` shape the candidates and their features;
+    default: DecodeConfig()); ``object_words``: the catalog's name words, by which a
+    relation is found in an expression (model/relations.py)."""
+    from .evaluate import expression_maps
     from .transforms import CROGTrainDataset, normalize_batch
 
     decode = decode or DecodeConfig()
+    object_words = frozenset(object_words or ())
     model.eval()
     n, k = len(ds), MAX_CANDIDATES
     tokens = torch.as_tensor(np.asarray(ds.tokens, np.int64))
@@ -74,19 +79,17 @@ def collect(model, ds, batch_size: int = 16, progress: bool = True,
         starts = tqdm(starts, desc="selector candidates", unit="batch", leave=False)
     for s in starts:
         items = CROGTrainDataset.collate([ds[i] for i in range(s, min(s + batch_size, n))])
-        toks = items["tokens"] if vocabulary is None else vocabulary.map(items["tokens"])
-        act = model.activate(model(normalize_batch(items["image"]), toks, items["image_index"],
-                                   prior_for(model, items["sentence"])))
-        maps = {name: v.float().numpy()[:, 0] for name, v in act.items()
-                if name == "mask" or name in MATCH_MAPS}
+        rows = expression_maps(model, normalize_batch(items["image"]), items["tokens"],
+                               items["image_index"], items["sentence"], decode, ds.word_len,
+                               vocabulary=vocabulary, object_words=object_words)
         gt = items["targets"][:, 0].numpy() > 127  # quantised stride-4 mask
-        for j, i in enumerate(items["index"].tolist()):
-            own = {k_: v[j] for k_, v in maps.items()}
+        for j, (own, i) in enumerate(zip(rows, items["index"].tolist(), strict=True)):
             parts = object_candidates(own, decode.category_candidates)
             if not parts:
                 continue
             m = len(parts)
-            out["feats"][i, :m] = candidate_features(parts, own, decode.anchor_threshold)
+            kind = own["relation"].kind if own["relation"] is not None else None
+            out["feats"][i, :m] = candidate_features(parts, own, decode.anchor_threshold, kind)
             out["valid"][i, :m] = True
             for c, p in enumerate(parts):
                 union = np.logical_or(p, gt[j]).sum()
@@ -178,19 +181,38 @@ def selection_stats(selector: ObjectSelector, data: dict) -> dict:
     return stats
 
 
-def _logits(selector, data, idx, tokens: torch.Tensor | None = None) -> torch.Tensor:
+def _logits(selector, data, idx, tokens: torch.Tensor | None = None,
+            feats: np.ndarray | None = None) -> torch.Tensor:
     tokens = torch.from_numpy(data["tokens"][idx]) if tokens is None else tokens
+    feats = data["feats"][idx] if feats is None else feats
     text = selector.encode_text(tokens)
-    return selector(text, torch.from_numpy(data["feats"][idx]),
-                    torch.from_numpy(data["valid"][idx]))
+    return selector(text, torch.from_numpy(feats), torch.from_numpy(data["valid"][idx]))
+
+
+def _shuffled_confidence(data: dict, idx: np.ndarray, columns: list[int], share: float,
+                         rng: np.random.Generator) -> np.ndarray:
+    """The features of expressions ``idx``, with the ``columns`` of a ``share`` of them
+    permuted among each one's valid candidates."""
+    feats = data["feats"][idx]
+    if share <= 0:
+        return feats
+    feats = feats.copy()
+    for r in np.flatnonzero(rng.random(len(idx)) < share):
+        valid = np.flatnonzero(data["valid"][idx[r]])
+        feats[r][np.ix_(valid, columns)] = feats[r][np.ix_(rng.permutation(valid), columns)]
+    return feats
 
 
 def fit(selector: ObjectSelector, train: dict, val: dict, epochs: int = 60, lr: float = 2e-3,
         batch_size: int = 256, seed: int = 0, progress: bool = True,
-        word_insert: float = 0.0) -> list[dict]:
+        word_insert: float = 0.0, confidence_shuffle: float = 0.0) -> list[dict]:
     """Train in place; keeps the weights of the epoch with the best val accuracy. Returns the
     per-epoch history. ``word_insert``: probability of an unknown token inserted into an
-    expression (vocab.augment_tokens), as in the network's training."""
+    expression (vocab.augment_tokens), as in the network's training. ``confidence_shuffle``:
+    share of each batch's expressions whose network-confidence features
+    (``selector.CONFIDENCE_FEATURES``) are shuffled among their candidates: the frozen network
+    picked the right candidate of 70 % of the train split's relation expressions but of 48 %
+    of val's (model card), and a selector fitted on it alone learns to trust it."""
     torch.manual_seed(seed)
     text_gen = torch.Generator().manual_seed(seed + 500)
     rng = np.random.default_rng(seed)
@@ -204,6 +226,7 @@ def fit(selector: ObjectSelector, train: dict, val: dict, epochs: int = 60, lr: 
     target = torch.from_numpy(train["soft"]) if "soft" in train else \
         torch.from_numpy(train["iou"].argmax(1))
     opt = torch.optim.Adam(selector.parameters(), lr=lr, weight_decay=1e-4)
+    confidence = [FEATURES.index(f) for f in CONFIDENCE_FEATURES]
     history, best, best_state = [], -1.0, None
     epochs_it = range(1, epochs + 1)
     if progress:
@@ -218,7 +241,8 @@ def fit(selector: ObjectSelector, train: dict, val: dict, epochs: int = 60, lr: 
             b = order[s : s + batch_size]
             toks = augment_tokens(torch.from_numpy(train["tokens"][b]), text_gen, 0.0,
                                   word_insert)
-            logits = _logits(selector, train, b, toks).clamp_min(-1e4)  # -inf = no candidate
+            feats = _shuffled_confidence(train, b, confidence, confidence_shuffle, rng)
+            logits = _logits(selector, train, b, toks, feats).clamp_min(-1e4)  # -inf: none
             loss = F.cross_entropy(logits, target[b])
             opt.zero_grad()
             loss.backward()
@@ -262,6 +286,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="decode.anchor_threshold for the new selector: its relation features "
                    "are measured from the anchor map's part over T (default: the "
                    "checkpoint's value)")
+    p.add_argument("--phrase-candidates", choices=("on", "off"), default=None,
+                   help="decode.phrase_candidates for the new selector: run a relation "
+                   "instruction's target phrase through the network too and offer its objects "
+                   "(default: the checkpoint's value)")
+    p.add_argument("--confidence-shuffle", type=float, default=None, metavar="P",
+                   help="recipe.selector_confidence_shuffle: share of fitting expressions whose "
+                   "network-confidence features are shuffled among their candidates (default: "
+                   "the checkpoint's value)")
     p.add_argument("--calibrate-only", action="store_true",
                    help="keep the checkpoint's selector; only recalibrate "
                    "decode.ambiguity_ratio on val and write the checkpoint to --out")
@@ -272,9 +304,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def fit_object_selector(net, cfg, data, version: str = "multiple", vocabulary=None,
                         epochs: int = 60, lr: float = 2e-3, seed: int = 0,
                         max_samples: int | None = None, batch_size: int = 16, cache_dir=None,
-                        progress: bool = True) -> tuple[ObjectSelector, dict]:
+                        progress: bool = True, object_words=()) -> tuple[ObjectSelector, dict]:
     """Fit a selector on the frozen network ``net`` over the train split, keep the epoch with
-    the best val accuracy; returns (selector, info for the checkpoint's recipe / metrics)."""
+    the best val accuracy; returns (selector, info for the checkpoint's recipe / metrics).
+    ``object_words``: the words of the training catalog's names (the checkpoint's), by which
+    the selector finds an instruction's relation."""
     from .datasets import open_split
 
     m = cfg.model
@@ -285,17 +319,21 @@ def fit_object_selector(net, cfg, data, version: str = "multiple", vocabulary=No
     for split in ("train", "val"):
         ds = open_split(data, split, version, cfg, keep_eval=split == "val",
                         max_samples=max_samples, cache_dir=cache_dir, progress=progress)
-        splits[split] = collect(net, ds, batch_size, progress, vocabulary, cfg.decode)
+        splits[split] = collect(net, ds, batch_size, progress, vocabulary, cfg.decode,
+                                object_words)
     names = category_names(data)
     splits["train"] = add_ambiguous(splits["train"], names, m.word_len, vocabulary)
     val_ambiguous = add_ambiguous(splits["val"], names, m.word_len, vocabulary)
     torch.manual_seed(seed)  # the selector's initial weights
-    selector = ObjectSelector(m.vocab_size, m.selector_embed, m.selector_hidden)
+    selector = ObjectSelector(m.vocab_size, m.selector_embed, m.selector_hidden,
+                              object_words=object_words)
     history = fit(selector, splits["train"], splits["val"], epochs, lr, seed=seed,
-                  progress=progress, word_insert=cfg.recipe.word_insert)
+                  progress=progress, word_insert=cfg.recipe.word_insert,
+                  confidence_shuffle=cfg.recipe.selector_confidence_shuffle)
     stats = selection_stats(selector, splits["val"])
     ratio, stats["ambiguity"] = ambiguity_fit(selector, val_ambiguous, cfg)
     info = {"epochs": epochs, "lr": lr, "seed": seed, "max_samples": max_samples,
+            "confidence_shuffle": cfg.recipe.selector_confidence_shuffle,
             "ambiguity_ratio": ratio,
             "train_labelled": int(len(_labelled(splits["train"]))),
             "train_ambiguous": int((splits["train"]["family"] == "ambiguous").sum()),
@@ -388,7 +426,8 @@ def calibrate_only(args, path: Path, net, cfg, raw: dict, vocabulary) -> dict:
         raise ValueError("--calibrate-only needs a false-alarm bound > 0 (--false-alarm-pct)")
     ds = open_split(args.data, "val", args.version, cfg, keep_eval=True,
                     max_samples=args.max_samples, cache_dir=args.cache_dir)
-    val = add_ambiguous(collect(net, ds, args.batch_size, True, vocabulary, cfg.decode),
+    val = add_ambiguous(collect(net, ds, args.batch_size, True, vocabulary, cfg.decode,
+                                selector.object_words),
                         category_names(args.data), cfg.model.word_len, vocabulary)
     ratio, stats = ambiguity_fit(selector, val, cfg)
     metrics = dict(raw.get("metrics") or {})
@@ -437,14 +476,17 @@ def run(args) -> int:
     vocabulary = vocabulary_from_checkpoint(raw)
     if args.false_alarm_pct is not None:
         cfg = cfg.replace(recipe__ambiguity_false_alarm_pct=args.false_alarm_pct)
-    fitted_on = {f"decode.{name}": value for name, value in (
-        ("category_candidates", args.category_candidates),
-        ("anchor_threshold", args.anchor_threshold)) if value is not None}
+    fitted_on = {name: value for name, value in (
+        ("decode.category_candidates", args.category_candidates),
+        ("decode.anchor_threshold", args.anchor_threshold),
+        ("decode.phrase_candidates", None if args.phrase_candidates is None
+         else args.phrase_candidates == "on"),
+        ("recipe.selector_confidence_shuffle", args.confidence_shuffle)) if value is not None}
     if fitted_on:
         if args.calibrate_only:
-            raise ValueError("--category-candidates / --anchor-threshold change what the "
-                             "selector chooses from and sees: refit it (without "
-                             "--calibrate-only)")
+            raise ValueError("--category-candidates / --anchor-threshold / --phrase-candidates "
+                             "/ --confidence-shuffle change what the selector chooses from, "
+                             "sees or learns: refit it (without --calibrate-only)")
         cfg = apply_overrides(cfg, fitted_on)
     if args.calibrate_only:
         stats = calibrate_only(args, path, net, cfg, raw, vocabulary)
@@ -453,7 +495,7 @@ def run(args) -> int:
         return 0
     selector, info = fit_object_selector(
         net, cfg, args.data, args.version, vocabulary, args.epochs, args.lr, args.seed,
-        args.max_samples, args.batch_size, args.cache_dir)
+        args.max_samples, args.batch_size, args.cache_dir, object_words=raw.get("object_words"))
     write_refit(args.out, path, raw, net, cfg, selector, info)
     print(json.dumps({"out": args.out, "val": info["val"],
                       "seconds": round(time.time() - t0, 1)}, indent=2))

@@ -23,7 +23,10 @@ Post-processing (:func:`postprocess`), shared with evaluation:
 
 With an object selector in the checkpoint (``decode.object_selector``), step 1 starts from the
 stride-4 probability gated to the object the selector picks (model/selector.py), which is also
-what the grounding score reads.
+what the grounding score reads. Where its decoding asks for it (``decode.phrase_candidates``),
+an instruction that relates its object to another ("the mug left of the bowl") is also run
+through the network as its target phrase alone ("the mug", model/relations.py), and that
+mask's objects join the selector's candidates: one more forward pass for such instructions.
 
 Ambiguity (``decode.detect_ambiguity``, switched on by a selector fit with ambiguous
 examples): the candidates whose weight (the selector's softmax over the candidate objects, or
@@ -67,7 +70,14 @@ from .backends import Network, TorchNetwork, set_torch_threads
 from .config import CROGConfig
 from .language_prior import prior_for
 from .names import DEFAULT_THRESHOLD, NameResolver, Reading, Substitution
-from .selector import ObjectSelector, select_object, upsample
+from .selector import (
+    PHRASE_MAP,
+    ObjectSelector,
+    SelectorInput,
+    select_object,
+    target_phrases,
+    upsample,
+)
 from .sentence_encoder import SentenceVectors, shared_encoder
 from .tokenizer import TruncationWarning, tokenize_with_flags
 from .transforms import (
@@ -162,31 +172,33 @@ class Decoded:
 def postprocess(act: dict[str, np.ndarray], out_aff: np.ndarray, shape: tuple[int, int],
                 cfg: CROGConfig, top_k: int | None = 5, gate_px: int = GATE_PX,
                 single_object: bool = True, selector: ObjectSelector | None = None,
-                selector_text: np.ndarray | None = None,
+                selector_input: SelectorInput | None = None,
                 timer: StageTimer | None = None) -> Decoded:
     """Activated stride-4 maps (each (h, w) float32) -> the decoded answer.
 
     ``single_object`` (default) keeps only the mask's most probable connected part, and grasps
     are decoded on it alone; False gives the paper's decoding (every pixel over the threshold).
-    ``selector`` + ``selector_text`` (with ``single_object``): the object selector picks the
-    part first, and the mask probability is gated to it (model/selector.py). ``timer``: the
+    ``selector`` + ``selector_input`` (with ``single_object``; ``selector.read`` of the
+    instruction): the object selector picks the part first, and the mask probability is gated
+    to it (model/selector.py); ``act`` holds the target phrase's mask where the selector's
+    decoding reads one (``selector.target_phrases``). ``timer``: the
     selector's time goes to stage "selector", the rest to "decode".
     """
     with stage(timer, "decode"):
         return _postprocess(act, out_aff, shape, cfg, top_k, gate_px, single_object, selector,
-                            selector_text, timer)
+                            selector_input, timer)
 
 
 def _postprocess(act, out_aff, shape, cfg, top_k, gate_px, single_object, selector,
-                 selector_text, timer) -> Decoded:
+                 selector_input, timer) -> Decoded:
     dc = cfg.decode
     h, w = shape
     stride4 = act["mask"]
     matches: list[np.ndarray] = []
     if single_object:
-        if selector is not None and selector_text is not None:
+        if selector is not None and selector_input is not None:
             with stage(timer, "selector"):
-                sel = select_object(act, selector, selector_text, dc)
+                sel = select_object(act, selector, selector_input, dc)
             stride4 = sel.prob
             if dc.detect_ambiguity:
                 matches = close_matches(sel.parts, sel.weights, dc.ambiguity_ratio)
@@ -437,7 +449,8 @@ class Predictor:
     def raw_maps(self, rgb: np.ndarray, text: str, timer: StageTimer | None = None,
                  ) -> tuple[dict[str, np.ndarray], bool]:
         """Activated stride-4 maps for one image and text (letterbox + forward); with a
-        selector also its (hidden,) summary of the text as ``selector_text``."""
+        selector also its reading of the text as ``selector_input`` and, where its decoding
+        asks for it, the target phrase's mask (``PHRASE_MAP``)."""
         with stage(timer, "preprocess"):
             fwd, _ = self._affine(*rgb.shape[:2])
             # cv2 reads a strided view (a camera message's rows) as it is: no copy first
@@ -448,9 +461,16 @@ class Predictor:
             prior = prior_for(self.model, [text], self.device, self.sentence_vectors)
         with stage(timer, "forward"):
             maps = {k: v[0, 0] for k, v in self.network(self._img, toks, prior).items()}
-        if self.selector is not None:
-            with stage(timer, "selector"):
-                maps["selector_text"] = self.selector.encode_text(toks.cpu())[0].numpy()
+        if self.selector is None:
+            return maps, cut
+        with stage(timer, "selector"):
+            maps["selector_input"] = self.selector.read(toks.cpu(), [text])[0]
+        for _, phrase in target_phrases([maps["selector_input"].relation], self.cfg.decode):
+            with stage(timer, "forward"):
+                phrase_toks, _ = self.tokens(phrase)
+                phrase_prior = prior_for(self.model, [phrase], self.device,
+                                         self.sentence_vectors)
+                maps[PHRASE_MAP] = self.network(self._img, phrase_toks, phrase_prior)["mask"][0, 0]
         return maps, cut
 
     def predict(self, rgb: np.ndarray, text: str, top_k: int = 5,
@@ -460,7 +480,7 @@ class Predictor:
         _, out_aff = self._affine(*rgb.shape[:2])
         dec = postprocess(act, out_aff, rgb.shape[:2], self.cfg, top_k,
                           single_object=self.single_object, selector=self.selector,
-                          selector_text=act.get("selector_text"), timer=timer)
+                          selector_input=act.get("selector_input"), timer=timer)
         matches = [unwarp_map(m.astype(np.float32), out_aff, rgb.shape[:2]) > 0.5
                    for m in dec.matches] if len(dec.matches) > 1 else []
         return Prediction(mask=dec.mask, mask_prob=dec.prob, grasps=dec.grasps,

@@ -32,14 +32,16 @@ PRESETS: dict[str, dict] = {
         "loss": dict(
             loss_weights={"qua": 2.0, "sin": 1.0, "cos": 1.0, "wid": 1.0}, mask_dice_weight=1.0,
             grasp_fg_weight=10.0, grasp_region_loss=True, aux_weight=0.5),
-        # category_candidates: the selector also chooses among the named category's objects
-        # that the mask left out (selector.object_candidates; models/README.md, "The
-        # selector's candidates")
-        "decode": dict(grasp_threshold=0.2, category_candidates=0.3),
+        # category_candidates / phrase_candidates: the selector also chooses among the named
+        # category's objects that the mask left out, and among those the network finds for a
+        # relation's target phrase alone (selector.object_candidates; models/README.md, "The
+        # selector's candidates", "Relations: the target phrase and the direction")
+        "decode": dict(grasp_threshold=0.2, category_candidates=0.3, phrase_candidates=True),
         "recipe": dict(
             epochs=36, milestones=(30,), lr=1e-3, backbone_lr_mult=1.0, batch_size=8,
             per_image=4, grad_clip=5.0, warmup_steps=200, time_budget_min=92.0,
-            word_dropout=0.1, word_insert=0.2, selector_epochs=60, cpu_bf16=True),
+            word_dropout=0.1, word_insert=0.2, selector_epochs=60,
+            selector_confidence_shuffle=0.3, cpu_bf16=True),
     },
     # tests only
     "crog-tiny": {

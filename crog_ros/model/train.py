@@ -519,7 +519,8 @@ def _selector_stage(cfg: CROGConfig, out: Path, state: dict, recipe: dict, data,
     net, _, best = model_from_checkpoint(out / "best.pt")
     selector, info = fit_object_selector(
         net, cfg, data, version, ckpt_extra["vocabulary"], epochs=cfg.recipe.selector_epochs,
-        lr=cfg.recipe.selector_lr, seed=seed, cache_dir=cache_dir, progress=progress)
+        lr=cfg.recipe.selector_lr, seed=seed, cache_dir=cache_dir, progress=progress,
+        object_words=ckpt_extra.get("object_words"))
     info["minutes"] = round((time.time() - t0) / 60, 2)
     info["network_epoch"] = best.get("epoch")
     state.update(stage="done", selector={k: v for k, v in info.items() if k != "history"})

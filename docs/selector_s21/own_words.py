@@ -7,6 +7,8 @@ makes it true of this object and of no other of its category (strictly). From th
 root:
 
     .venv/bin/python docs/selector_s21/own_words.py OLD_CHECKPOINT [NEW_CHECKPOINT]
+
+Counts per family and per phrasing (session 24 added the phrasing keys).
 """
 import json
 import sys
@@ -27,8 +29,9 @@ RELATION = {"left": "could you pick up the {c} just left of the {a}?",
             "front": "get me the {c} in front of the {a}"}
 
 
-def questions(graph) -> list[tuple[str, str, int]]:
-    """(kind, instruction, target uid) that hold of the target alone among its category."""
+def questions(graph) -> list[tuple[str, str, int, str]]:
+    """(kind, instruction, target uid, phrasing) that hold of the target alone among its
+    category."""
     nodes = graph.referable
     out = []
     for t in nodes:
@@ -37,27 +40,28 @@ def questions(graph) -> list[tuple[str, str, int]]:
             continue
         for loc, phrase in LOCATION.items():
             if graph.locate(loc, same, loose=True) == [t]:
-                out.append(("location", phrase.format(c=t.category), t.uid))
+                out.append(("location", phrase.format(c=t.category), t.uid, loc))
         for a in nodes:
             if a.category == t.category or sum(n.category == a.category for n in nodes) != 1:
                 continue
             for rel, phrase in RELATION.items():
                 if graph.holds(rel, t, a, loose=False) and not any(
                         graph.holds(rel, o, a, loose=True) for o in same if o is not t):
-                    out.append(("relation", phrase.format(c=t.category, a=a.category), t.uid))
+                    out.append(("relation", phrase.format(c=t.category, a=a.category), t.uid,
+                                rel))
     return out
 
 
 def found_counts(pred: Predictor, scenes) -> dict:
     found: dict[str, list[int]] = {}
     for rgb, _depth, _camera, _instances, graph in scenes:
-        for kind, q, uid in questions(graph):
+        for kind, q, uid, phrasing in questions(graph):
             text, _ = pred.resolve_names(q)
             mask = pred.predict(rgb, text).mask
             gt = graph.mask(uid)
             union = np.logical_or(mask, gt).sum()
             hit = bool(union) and np.logical_and(mask, gt).sum() / union >= 0.5
-            for key in (kind, "all"):
+            for key in (kind, "all", f"{kind}: {phrasing}"):
                 found.setdefault(key, [0, 0])
                 found[key][0] += hit
                 found[key][1] += 1
