@@ -54,6 +54,17 @@ def tiny(tmp_path_factory):
     return tmp, ckpt, onnx_file
 
 
+
+def assert_same_maps(a: dict, b: dict, backend: str) -> None:
+    """Two backends' ``raw_maps``: the maps alike to 1e-4, the selector's reading the same."""
+    assert set(a) == set(b)
+    for k in a:
+        if k == "selector_input":
+            np.testing.assert_array_equal(b[k].summary, a[k].summary)
+            assert b[k].relation == a[k].relation
+        else:
+            np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{backend} {k}")
+
 @needs_export
 def test_a_tiny_export_computes_the_same_maps_in_every_backend(tiny):
     _, ckpt, onnx_file = tiny
@@ -67,11 +78,7 @@ def test_a_tiny_export_computes_the_same_maps_in_every_backend(tiny):
             b, _ = pred.raw_maps(rgb, "pick the red box")
             assert set(a) == set(b) >= {"mask", "qua", "sin", "cos", "wid", "category",
                                         "instance", "anchor", "selector_input"}
-            reading = a.pop("selector_input"), b.pop("selector_input")
-            np.testing.assert_array_equal(reading[0].summary, reading[1].summary)
-            assert reading[0].relation == reading[1].relation
-            for k in a:
-                np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{name} {k}")
+            assert_same_maps(a, b, name)
 
 
 @needs_export
@@ -100,10 +107,9 @@ def test_a_network_with_a_language_prior_reads_the_sentence_vector_in_every_back
             b = pred.network(image, toks, v)
             for k in a:
                 np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{name} {k}")
-        a, _ = ref.raw_maps(rgb, "could you hand me the mug")
-        b, _ = pred.raw_maps(rgb, "could you hand me the mug")
-        for k in a:
-            np.testing.assert_allclose(b[k], a[k], atol=1e-4, err_msg=f"{name} {k}")
+        a, _ = ref.raw_maps(rgb, "could you hand me the mug left of the bowl")
+        b, _ = pred.raw_maps(rgb, "could you hand me the mug left of the bowl")
+        assert_same_maps(a, b, name)
         with pytest.raises(ValueError, match="language prior"):
             pred.network(image, toks)
 

@@ -283,11 +283,6 @@ def test_an_instruction_that_fits_several_objects_is_answered_as_ambiguous():
                            selector_input=S.SelectorInput(vec)).matches
 
 
-@pytest.mark.xfail(strict=True, reason="the session-10 and session-13 models still fail it; "
-                   "session 7's "
-                   "(ambiguity ratio 0.8, calibrated on val for <= 5 % false alarms) called "
-                   "'the mug' ambiguous in 0 of 4 two-mug scenes and found 'the black mug' in "
-                   "2 of 4; the rule itself is tested above")
 def test_shipped_model_calls_the_mug_ambiguous_with_two_mugs_and_not_the_black_mug():
     """Two mugs on the table: "the mug" fits both, so perception answers `ambiguous` with both
     masks for the overlay (and so the executor never moves); "the black mug" fits one, and
