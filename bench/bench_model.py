@@ -157,7 +157,8 @@ def bench_backends(names: list[str], iters: int, checkpoint: str) -> dict:
     out = {}
     for name in names:
         r = bench_latency("crog-cpu", iters, checkpoint, backend=name)
-        out[name] = {"predict": r["predict"], "forward": r["forward"]}
+        out[name] = {"predict": r["predict"], "forward": r["forward"],
+                     "predict_relation": r["predict_relation"]}
     torch_median = out["torch"]["predict"]["median_ms"]
     for row in out.values():
         row["predict_over_torch"] = round(row["predict"]["median_ms"] / torch_median, 3)
