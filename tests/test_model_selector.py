@@ -504,3 +504,19 @@ def test_the_fit_can_shuffle_the_network_s_confidence_among_candidates():
     for i in idx:  # each expression keeps its own values, in another order
         v = data["valid"][i]
         assert sorted(mixed[i, v, cols[0]]) == sorted(data["feats"][i, v, cols[0]])
+
+
+def test_the_shipped_predictor_reads_a_relation_s_target_phrase_alone_and_only_then():
+    from crog_ros.model.fake import fake_samples
+    from crog_ros.model.predictor import Predictor
+
+    pred = Predictor.load(num_threads=2)
+    assert pred.cfg.decode.phrase_candidates and "phrase_mean" in pred.selector.features
+    rgb = fake_samples(1, (120, 160), seed=3)[0]["img"]
+    related, _ = pred.raw_maps(rgb, "could you hand me the mug to the, um, left of the bowl")
+    assert related["selector_input"].relation.target == "could you hand me the mug"
+    alone, _ = pred.raw_maps(rgb, "could you hand me the mug")
+    np.testing.assert_allclose(related[S.PHRASE_MAP], alone["mask"], atol=1e-5)
+    for text in ("could you hand me the mug", "pick the red box on the left"):
+        maps, _ = pred.raw_maps(rgb, text)
+        assert S.PHRASE_MAP not in maps and maps["selector_input"].relation is None
