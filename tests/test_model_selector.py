@@ -9,6 +9,7 @@ from crog_ros.model.crog import CROG
 from crog_ros.model.fit_selector import fit, selection_stats
 from crog_ros.model.predictor import postprocess
 from crog_ros.model.presets import get_preset
+from crog_ros.model.relations import Relation
 from crog_ros.model.tokenizer import tokenize_with_flags
 from crog_ros.model.transforms import letterbox_affine, output_affine
 
@@ -423,15 +424,16 @@ def test_direction_features_say_which_candidate_lies_the_named_way_from_the_anch
     col = {name: i for i, name in enumerate(S.FEATURES)}
     left_first = [p[20, 8] for p in parts]
     assert sorted(left_first) == [False, True]
-    f = S.candidate_features(parts, maps, relation="left")
+    f = S.candidate_features(parts, maps, relation=Relation("the bowl", "left"))
     left, right = (0, 1) if left_first[0] else (1, 0)
     assert f[left, col["direction_found"]] == f[right, col["direction_found"]] == 1
     assert f[left, col["direction_in_sector"]] == 1 and f[right, col["direction_in_sector"]] == 0
     assert f[left, col["direction_cos"]] > 0.9 and f[right, col["direction_cos"]] < -0.9
-    behind = S.candidate_features(parts, maps, relation="behind")
+    behind = S.candidate_features(parts, maps, relation=Relation("the bowl", "behind"))
     assert not behind[:, col["direction_in_sector"]].any()  # both lie beside it, not behind
     for kind in (None, "on", "near"):  # no direction to judge
-        none = S.candidate_features(parts, maps, relation=kind)
+        none = S.candidate_features(parts, maps,
+                                    relation=kind and Relation("the bowl", kind))
         assert not none[:, [col[c] for c in S.FEATURES if c.startswith("direction")]].any()
 
 

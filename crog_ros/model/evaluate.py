@@ -62,9 +62,11 @@ def expression_maps(model, img: torch.Tensor, toks: torch.Tensor, image_index: t
     needs, as the predictor gives it. ``network``: the backend (None = ``model`` in torch)."""
     device = torch.device(device)
 
+    def mapped(toks):
+        return vocabulary.map(toks) if vocabulary is not None else toks
+
     def network_maps(toks, image_index, sentences):
-        if vocabulary is not None:
-            toks = vocabulary.map(toks)
+        """``toks`` mapped to the vocabulary."""
         prior = prior_for(model, sentences, device)
         if network is not None:
             return {k: v[:, 0] for k, v in network.batch(img, toks, image_index, prior).items()}
@@ -72,11 +74,11 @@ def expression_maps(model, img: torch.Tensor, toks: torch.Tensor, image_index: t
             act = model.activate(model(img, toks.to(device), image_index.to(device), prior))
         return {k: v.float().cpu().numpy()[:, 0] for k, v in act.items()}
 
+    toks = mapped(toks)
     act = network_maps(toks, image_index, sentences)
     rows = [{k: v[j] for k, v in act.items()} for j in range(len(sentences))]
     if selector is not None:
-        mapped = vocabulary.map(toks) if vocabulary is not None else toks
-        for row, reading in zip(rows, selector.read(mapped, sentences), strict=True):
+        for row, reading in zip(rows, selector.read(toks, sentences), strict=True):
             row["selector_input"], row["relation"] = reading, reading.relation
     elif object_words is not None:
         for row, text in zip(rows, sentences, strict=True):
@@ -85,7 +87,7 @@ def expression_maps(model, img: torch.Tensor, toks: torch.Tensor, image_index: t
     if phrases:
         which = [j for j, _ in phrases]
         texts = [t for _, t in phrases]
-        ptoks = tokenize_with_flags(texts, word_len, warn=False)[0]
+        ptoks = mapped(tokenize_with_flags(texts, word_len, warn=False)[0])
         pmask = network_maps(ptoks, image_index[which], texts)["mask"]
         for r, j in enumerate(which):
             rows[j][PHRASE_MAP] = pmask[r]

@@ -88,8 +88,8 @@ def collect(model, ds, batch_size: int = 16, progress: bool = True,
             if not parts:
                 continue
             m = len(parts)
-            kind = own["relation"].kind if own["relation"] is not None else None
-            out["feats"][i, :m] = candidate_features(parts, own, decode.anchor_threshold, kind)
+            out["feats"][i, :m] = candidate_features(parts, own, decode.anchor_threshold,
+                                                     own["relation"])
             out["valid"][i, :m] = True
             for c, p in enumerate(parts):
                 union = np.logical_or(p, gt[j]).sum()

@@ -143,14 +143,14 @@ def _centre(xs, ys, weights, w: int, h: int) -> tuple[float, float]:
 
 def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray],
                        anchor_threshold: float = DecodeConfig.anchor_threshold,
-                       relation: str | None = None) -> np.ndarray:
+                       relation: Relation | None = None) -> np.ndarray:
     """(K, NUM_FEATURES) float32 (columns :data:`FEATURES`) for the candidate ``parts`` of
     the stride-4 ``maps["mask"]``; ``maps`` may hold the stride-8 "category", "instance" and
     "anchor" match maps and the target phrase's mask (``PHRASE_MAP``); the anchor is the
     anchor map's most massive part over ``anchor_threshold`` (``decode.anchor_threshold``).
-    ``relation``: the instruction's relation kind (``Relation.kind``); for a direction
-    ("left", "rear right", ...) the direction features say how far each candidate lies from
-    it, seen from the anchor."""
+    ``relation``: the instruction's relation (model/relations.py); for a direction ("left",
+    "rear right", ...) the direction features say how far each candidate lies from it, seen
+    from the anchor."""
     prob = maps["mask"]
     h, w = prob.shape
     k = len(parts)
@@ -166,8 +166,6 @@ def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray],
         cx, cy = _centre(xs, ys, v, w, h)
         rows.append(dict(
             mean_prob=v.mean(), max_prob=v.max(), area=float(len(v)),
-            **({} if phrase is None else dict(phrase_found=1.0, phrase_mean=phrase[p].mean(),
-                                              phrase_max=phrase[p].max())),
             category=extra["category"][ys, xs].mean() if extra["category"] is not None else 0.0,
             instance=extra["instance"][ys, xs].mean() if extra["instance"] is not None else 0.0,
             cx=cx, cy=cy, bottom=(ys.max() + 1) / h, x0=xs.min() / w, x1=(xs.max() + 1) / w))
@@ -178,6 +176,7 @@ def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray],
     rank_x = np.argsort(np.argsort(cx)) / max(k - 1, 1)
     rank_y = np.argsort(np.argsort(cy)) / max(k - 1, 1)
     anchor = _anchor_box(extra["anchor"], anchor_threshold)
+    direction = DIRECTIONS.get(relation.kind) if relation is not None else None
     for i, r in enumerate(rows):
         f = dict(mean_prob=r["mean_prob"], max_prob=r["max_prob"],
                  mean_prob_rel=r["mean_prob"] / best_mean,
@@ -185,8 +184,10 @@ def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray],
                  instance=r["instance"], cx=r["cx"], cy=r["cy"], bottom=r["bottom"],
                  from_left=r["cx"] - cx.min(), from_right=cx.max() - r["cx"],
                  from_top=r["cy"] - cy.min(), from_bottom=cy.max() - r["cy"],
-                 rank_x=rank_x[i], rank_y=rank_y[i],
-                 **{k: r[k] for k in ("phrase_found", "phrase_mean", "phrase_max") if k in r})
+                 rank_x=rank_x[i], rank_y=rank_y[i])
+        if phrase is not None:
+            f.update(phrase_found=1.0, phrase_mean=phrase[parts[i]].mean(),
+                     phrase_max=phrase[parts[i]].max())
         if anchor is not None:
             ax, ay, atop, ax0, ax1 = anchor
             dx, dy = r["cx"] - ax, r["cy"] - ay
@@ -196,8 +197,8 @@ def candidate_features(parts: list[np.ndarray], maps: dict[str, np.ndarray],
                      anchor_cos=dx / max(dist, 1e-6), anchor_sin=dy / max(dist, 1e-6),
                      bottom_minus_anchor=r["bottom"] - atop,
                      x_overlap=overlap / max(r["x1"] - r["x0"], 1e-6))
-            if relation in DIRECTIONS:
-                off = _degrees_off(dx, dy, DIRECTIONS[relation])
+            if direction is not None:
+                off = _degrees_off(dx, dy, direction)
                 f.update(direction_found=1.0, direction_cos=float(np.cos(np.radians(off))),
                          direction_in_sector=float(off <= DIRECTION_SECTOR_DEG))
         out[i] = [f.get(name, 0.0) for name in FEATURES]
@@ -324,8 +325,7 @@ def select_object(maps: dict[str, np.ndarray], selector: ObjectSelector,
     parts = object_candidates(maps, decode.category_candidates)
     if len(parts) < 2:
         return none
-    kind = instruction.relation.kind if instruction.relation is not None else None
-    feats = candidate_features(parts, maps, decode.anchor_threshold, kind)
+    feats = candidate_features(parts, maps, decode.anchor_threshold, instruction.relation)
     weights = selector.weights(instruction.summary, feats)
     part = parts[int(np.argmax(weights))]
     shape_of = prob
